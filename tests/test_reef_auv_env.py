@@ -1,0 +1,225 @@
+"""Gymnasium API, rewards, termination, determinism and input checks of ``ReefAUV-v0``."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import reef_sb3  # noqa: F401  (registers the envs)
+from reef_sb3.envs import ReefAUVEnv
+
+FORWARD, RIGHT, LEFT, BACKWARD, NO_OP = range(5)
+RED_ONLY = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_gymnasium_and_sb3_check_env_pass(render_mode):
+    env = gym.make("ReefAUV-v0", render_mode=render_mode)
+    gym_check_env(env.unwrapped, skip_render_check=render_mode is None)
+    sb3_check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def test_observation_has_43_documented_entries():
+    env = gym.make("ReefAUV-v0")
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (43,) and obs.dtype == np.float32
+    np.testing.assert_array_equal(obs[:7], [0, 0, 1, 0, 0, 0, 0])  # at start, heading east
+    np.testing.assert_array_equal(obs[7:11], [1, 1, 1, 1])  # nothing found yet
+    assert set(info) >= {"found", "is_success", "failure_reason", "distance_from_start"}
+    env.close()
+
+
+def small_env(context=RED_ONLY, counts=(2, 1, 1, 1), **kwargs) -> ReefAUVEnv:
+    """An env whose organisms are placed by hand after ``reset`` (far away by default)."""
+    env = ReefAUVEnv(context=context, organisms_per_type=counts, **kwargs)
+    env.reset(seed=0)
+    env.organisms.place(np.full((sum(counts), 2), 50.0))
+    return env
+
+
+def test_new_organism_of_interest_pays_its_share_once():
+    env = small_env()
+    positions = env.organisms.positions.copy()
+    positions[0] = (1.0, 0.5)  # a red one ahead and to the left
+    env.organisms.place(positions)
+    obs, reward, terminated, _, info = env.step(NO_OP)
+    assert reward == pytest.approx(1.0 / 1.0 * 1.0 - 0.1)
+    assert not terminated and info["found"]["red"] == 1
+    red, front_left = 0, 1
+    assert obs[11 + 4 * red + front_left] == 1 and obs[27 + 4 * red + front_left] == 1
+    assert obs[7] == pytest.approx(0.5)  # half the reds remain
+    obs, reward, *_ = env.step(NO_OP)  # still in range, no longer new
+    assert reward == pytest.approx(-0.1)
+    assert obs[11 + front_left] == 1 and obs[27 + front_left] == 0
+    env.close()
+
+
+def test_reward_is_normalised_by_the_number_of_types_of_interest():
+    env = small_env(context=(0, 0, 0, 1, 1, 0, 0))
+    positions = env.organisms.positions.copy()
+    positions[0] = (-1.0, -0.5)  # red, back right
+    env.organisms.place(positions)
+    obs, reward, *_ = env.step(NO_OP)
+    assert reward == pytest.approx(1 / 2 - 0.1)
+    assert obs[11 + 2] == 1  # red, back-right quadrant
+    env.close()
+
+
+def test_organism_not_of_interest_pays_nothing():
+    env = small_env()
+    positions = env.organisms.positions.copy()
+    positions[2] = (0.5, 0.0)  # the blue one
+    env.organisms.place(positions)
+    obs, reward, terminated, _, info = env.step(NO_OP)
+    assert reward == pytest.approx(-0.1) and not terminated
+    assert info["found"]["blue"] == 1 and info["found_of_interest"] == 0
+    assert obs[8] == 0.0  # no blue one remains
+    env.close()
+
+
+def test_finding_every_organism_of_interest_pays_success_and_terminates():
+    env = small_env()
+    positions = env.organisms.positions.copy()
+    positions[0:2] = [(0.5, 0.0), (0.0, 0.5)]
+    env.organisms.place(positions)
+    _, reward, terminated, truncated, info = env.step(NO_OP)
+    assert reward == 1000.0 and terminated and not truncated
+    assert info["is_success"] and info["failure_reason"] == ""
+    env.close()
+
+
+def test_leaving_the_search_disc_fails_and_terminates():
+    env = small_env(failure_distance=1.5)
+    rewards, infos = [], []
+    for _ in range(10):
+        _, reward, terminated, _, info = env.step(FORWARD)
+        rewards.append(reward)
+        infos.append(info)
+        if terminated:
+            break
+    assert terminated and rewards[-1] == -1000.0
+    assert all(r == pytest.approx(-0.1) for r in rewards[:-1])
+    assert infos[-1]["failure_reason"] == "left_search_area"
+    assert infos[-1]["distance_from_start"] >= 1.5 and not infos[-1]["is_success"]
+    env.close()
+
+
+def test_episode_is_truncated_after_max_steps():
+    env = small_env(max_steps=7)
+    flags = [env.step(NO_OP)[2:4] for _ in range(7)]
+    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+    env.close()
+
+
+def trajectory(seed: int, actions) -> np.ndarray:
+    env = gym.make("ReefAUV-v0")
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for action in actions:
+        obs, _, terminated, truncated, _ = env.step(action)
+        out.append(obs)
+        if terminated or truncated:
+            break
+    env.close()
+    return np.array(out)
+
+
+def test_same_seed_and_actions_give_identical_observations_different_seeds_differ():
+    actions = [FORWARD] * 4 + [LEFT] * 6 + [FORWARD] * 6 + [RIGHT] * 4
+    first, again, other = trajectory(1, actions), trajectory(1, actions), trajectory(2, actions)
+    np.testing.assert_array_equal(first, again)
+    assert first.shape != other.shape or not np.array_equal(first, other)
+    assert first[:, 11:].sum() > 0  # the detector saw something: the seed matters
+
+
+def test_organisms_are_drawn_inside_their_areas():
+    env = ReefAUVEnv()
+    env.reset(seed=5)
+    field = env.organisms
+    distance = np.linalg.norm(field.positions - field.area_centres[field.types], axis=1)
+    assert distance.max() <= 3.0 and len(field.positions) == 500
+    assert np.bincount(field.types).tolist() == [125] * 4
+    env.close()
+
+
+def test_reset_option_changes_the_context_and_the_current():
+    env = ReefAUVEnv()
+    env.reset(seed=0, options={"context": (0.0, 0.5, 0.0, 0, 1, 0, 0)})
+    np.testing.assert_array_equal(env.context, np.float32([0, 0.5, 0, 0, 1, 0, 0]))
+    assert env.vehicle.current == (0.0, 0.5, 0.0)
+    env.reset()  # the context persists
+    assert env.context[1] == np.float32(0.5)
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "context, message",
+    [
+        ((0, 0, 0, 1, 0, 0), "length 7"),
+        ((0, 0, np.nan, 1, 0, 0, 0), "NaN or inf"),
+        ((np.inf, 0, 0, 1, 0, 0, 0), "NaN or inf"),
+        ((0, 0, 0, 0, 0, 0, 0), "no organism type of interest"),
+        ((0, 0, 0, 0.5, 0, 0, 0), "0 or 1"),
+        ((9.0, 0, 0, 1, 0, 0, 0), "exceeds"),
+    ],
+)
+def test_bad_contexts_are_rejected_with_a_clear_error(context, message):
+    with pytest.raises(ValueError, match=message):
+        ReefAUVEnv(context=context)
+    env = ReefAUVEnv()
+    with pytest.raises(ValueError, match=message):
+        env.reset(options={"context": context})
+    env.close()
+
+
+@pytest.mark.parametrize("action", [5, -1, 2.5, "forward", np.array([0, 1])])
+def test_actions_outside_the_space_are_rejected(action):
+    env = ReefAUVEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="invalid action"):
+        env.step(action)
+    env.close()
+
+
+def test_other_bad_arguments_name_the_problem():
+    with pytest.raises(ValueError, match="multiple of ctrl_freq"):
+        ReefAUVEnv(pyb_freq=25)
+    with pytest.raises(ValueError, match="render_mode"):
+        ReefAUVEnv(render_mode="rgb")
+    with pytest.raises(ValueError, match="unknown reset option"):
+        ReefAUVEnv().reset(options={"contxt": RED_ONLY})
+    with pytest.raises(ValueError, match="not both"):
+        ReefAUVEnv(context=RED_ONLY, current=(0.5, 0, 0))
+
+
+def test_rgb_array_render_draws_the_episode():
+    env = ReefAUVEnv(render_mode="rgb_array", render_size=256)
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(6):
+        env.step(LEFT)
+    later = env.render()
+    assert first.shape == (256, 256, 3) and first.dtype == np.uint8
+    assert (first != later).any(axis=2).sum() > 50  # the vehicle moved and left a track
+    env.close()
+
+
+def test_no_render_mode_records_no_track():
+    env = ReefAUVEnv()
+    env.reset(seed=0)
+    env.step(FORWARD)
+    assert env._track == []
+    env.close()
+
+
+def test_human_render_without_a_display_warns_and_runs_headless(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.warns(UserWarning, match="DISPLAY"):
+        env = ReefAUVEnv(render_mode="human")
+    env.reset(seed=0)
+    assert env.render() is None and not env._gui
+    env.close()
