@@ -25,6 +25,7 @@ test: install
 bench: install
 	$(PY) bench/env_speed.py
 	$(PY) bench/auv_physics.py
+	$(PY) bench/moe_memory.py
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info

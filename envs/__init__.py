@@ -1,8 +1,33 @@
 """The environments of reef-sb3 (the top-level ``envs/`` folder, installed as
-``reef_sb3.envs``). Physics, organisms and rendering are kept apart from the Gymnasium API."""
+``reef_sb3.envs``). Physics, organisms and rendering are kept apart from the Gymnasium API.
 
-from reef_sb3.envs.reef_auv import ReefAUVEnv, validate_context
-from reef_sb3.envs.torpedo import TorpedoAUV
-from reef_sb3.envs.torpedo_params import TorpedoParams
+Names are imported on first use, so the grid toy does not import PyBullet.
+"""
 
-__all__ = ["ReefAUVEnv", "TorpedoAUV", "TorpedoParams", "validate_context"]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    "ReefAUVEnv": "reef_sb3.envs.reef_auv",
+    "validate_auv_context": "reef_sb3.envs.reef_auv",
+    "TorpedoAUV": "reef_sb3.envs.torpedo",
+    "TorpedoParams": "reef_sb3.envs.torpedo_params",
+    "ReefGridEnv": "reef_sb3.envs.reef_grid",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'reef_sb3.envs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])
+
+
+__all__ = list(_EXPORTS)

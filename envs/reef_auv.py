@@ -22,6 +22,7 @@ from pybullet_utils.bullet_client import BulletClient
 from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField
 from reef_sb3.envs.torpedo import TorpedoAUV
 from reef_sb3.envs.torpedo_params import TorpedoParams
+from reef_sb3.tasks import resolve_tasks, validate_context
 
 CONTEXT_DIM = 7
 """Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4)."""
@@ -43,21 +44,12 @@ OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
 """Name and size of each observation block, in order (43 entries)."""
 
 
-def validate_context(context: Any, dim: int = CONTEXT_DIM) -> np.ndarray:
+def validate_auv_context(context: Any) -> np.ndarray:
     """Return ``context`` as a float32 array of shape (7,), or raise ``ValueError`` naming the
-    problem: wrong length, NaN/inf, a current component beyond ``MAX_CURRENT``, a mask entry
-    other than 0 or 1, or no organism type of interest."""
-    try:
-        c = np.asarray(context, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"context must be {dim} numbers, got {context!r}") from err
-    if c.shape != (dim,):
-        raise ValueError(
-            f"context must have length {dim} (current x, y, z in m/s, then the mask of "
-            f"{', '.join(TYPE_NAMES)}), got length {c.size}: {context!r}"
-        )
-    if not np.all(np.isfinite(c)):
-        raise ValueError(f"context contains NaN or inf: {context!r}")
+    problem: not 7 finite numbers (:func:`reef_sb3.tasks.validate_context`), a current
+    component beyond ``MAX_CURRENT``, a mask entry other than 0 or 1, or no organism type of
+    interest."""
+    c = validate_context(context, CONTEXT_DIM, name="ReefAUV-v0 context (c_x, c_y, c_z, mask)")
     current, mask = c[:3], c[3:]
     if np.any(np.abs(current) > MAX_CURRENT):
         raise ValueError(f"context current {current.tolist()} exceeds +-{MAX_CURRENT} m/s")
@@ -68,7 +60,7 @@ def validate_context(context: Any, dim: int = CONTEXT_DIM) -> np.ndarray:
             f"context has no organism type of interest (mask {mask.tolist()} over "
             f"{list(TYPE_NAMES)}): at least one entry must be 1"
         )
-    return c.astype(np.float32)
+    return c
 
 
 class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
@@ -150,7 +142,7 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
             context = (*current, *organism_mask)
         elif tuple(current) != (0.0, 0.0, 0.0) or tuple(organism_mask) != (1.0, 1.0, 1.0, 1.0):
             raise ValueError("give either context= or current=/organism_mask=, not both")
-        self._context = validate_context(context)
+        self._context = validate_auv_context(context)
         if pyb_freq % ctrl_freq != 0 or pyb_freq <= 0 or ctrl_freq <= 0:
             raise ValueError(
                 f"pyb_freq ({pyb_freq} Hz) must be a positive multiple of ctrl_freq "
@@ -167,8 +159,6 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError("detection_radius, failure_distance and max_steps must be > 0")
         if len(area_bearings_deg) != 4:
             raise ValueError("area_bearings_deg needs one bearing per type, 4 in all")
-
-        from reef_sb3.tasks import resolve_tasks  # the task sets live in the plugin
 
         self._tasks = resolve_tasks(tasks, context_dim=CONTEXT_DIM)
         self.render_mode = render_mode
@@ -242,7 +232,7 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
 
     def set_context(self, context: Sequence[float] | np.ndarray) -> None:
         """Change the context; takes effect at once (normally call it between episodes)."""
-        self._context = validate_context(context)
+        self._context = validate_auv_context(context)
         self.vehicle.set_current(tuple(float(x) for x in self._context[:3]))
         self._interest = [k for k in range(4) if self._context[3 + k] > 0]
         self._total_of_interest = int(sum(self.organisms.counts[k] for k in self._interest))
@@ -378,5 +368,5 @@ __all__ = [
     "QUADRANT_NAMES",
     "TYPE_NAMES",
     "ReefAUVEnv",
-    "validate_context",
+    "validate_auv_context",
 ]

@@ -164,9 +164,9 @@ class ReefGridEnv(MiniGridEnv):
 
     ## Termination
 
-    1. Success: every ball of interest is found (``info["success"]``, ``info["is_success"]``).
-    2. Failure: a forward move into a wall or a wrong ball (``info["failure"]`` is ``"wall"``
-       or ``"wrong_organism"``).
+    1. Success: every ball of interest is found (``info["is_success"]``).
+    2. Failure: a forward move into a wall or a wrong ball (``info["failure_reason"]`` is
+       ``"wall"`` or ``"wrong_organism"``; ``""`` otherwise).
     3. Truncation at ``max_steps`` (default 100; a greedy BFS agent needs <= 17 steps).
 
     ## Registered Configurations
@@ -413,7 +413,7 @@ class ReefGridEnv(MiniGridEnv):
         self._success = False
         if self.render_mode == "human":
             self.render()
-        return self._obs(), self._info(None)
+        return self._obs(), self._info("")
 
     def step(
         self, action: int | np.integer
@@ -423,7 +423,7 @@ class ReefGridEnv(MiniGridEnv):
         if a not in (0, 1, 2):
             raise ValueError(f"action must be 0 (left), 1 (right) or 2 (forward), got {action!r}")
         self.step_count += 1
-        reward, terminated, failure, found = 0.0, False, None, 0
+        reward, terminated, failure, found = 0.0, False, "", 0
         cells, pad, is_target = self._cells, self._pad, self._is_target
 
         if a == 0:
@@ -474,14 +474,13 @@ class ReefGridEnv(MiniGridEnv):
         obs[self._n_image :] = self._dir_onehot[d]
         return obs
 
-    def _info(self, failure: str | None) -> dict[str, Any]:
+    def _info(self, failure: str) -> dict[str, Any]:
         return {
             "task": self._task_name,
             "found": self._found,
             "n_targets": self._n_targets,
-            "success": self._success,
             "is_success": self._success,
-            "failure": failure,
+            "failure_reason": failure,
         }
 
     # ----------------------------------------------------------------------------------------

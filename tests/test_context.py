@@ -21,10 +21,8 @@ TASKS = {"ReefGrid-Fixed-v0": "reef_grid/train", "ReefGrid-Random-v0": "reef_gri
 TASKS[AUV_ID] = "reef_auv/train"
 WRAPPINGS = {"raw": None, "flat": {}, "dict": {"as_dict": True}}
 
-# Warnings that do not indicate a problem: gymnasium's checker prefers unwrapped envs, and the
-# AUV's position/velocity/time entries are honestly unbounded.
+# A warning that does not indicate a problem: gymnasium's checker prefers unwrapped envs.
 BENIGN = ("is different from the unwrapped version",)
-BENIGN_AUV = ("observation space minimum value is -infinity", "maximum value is infinity")
 
 
 def make(env_id: str, wrapping: dict | None, **kwargs) -> gym.Env:
@@ -41,7 +39,6 @@ CASES = [
 
 @pytest.mark.parametrize("env_id, wrapping", CASES)
 def test_env_checkers_pass(env_id, wrapping):
-    benign = BENIGN + (BENIGN_AUV if env_id == AUV_ID else ())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         env = make(env_id, WRAPPINGS[wrapping], tasks=TASKS[env_id])
@@ -49,7 +46,7 @@ def test_env_checkers_pass(env_id, wrapping):
             env if WRAPPINGS[wrapping] is not None else env.unwrapped, skip_render_check=True
         )
         sb3_check_env(make(env_id, WRAPPINGS[wrapping]), warn=True)
-    problems = [str(w.message) for w in caught if not any(b in str(w.message) for b in benign)]
+    problems = [str(w.message) for w in caught if not any(b in str(w.message) for b in BENIGN)]
     assert problems == []
 
 

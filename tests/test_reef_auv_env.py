@@ -160,8 +160,8 @@ def test_reset_option_changes_the_context_and_the_current():
     "context, message",
     [
         ((0, 0, 0, 1, 0, 0), "length 7"),
-        ((0, 0, np.nan, 1, 0, 0, 0), "NaN or inf"),
-        ((np.inf, 0, 0, 1, 0, 0, 0), "NaN or inf"),
+        ((0, 0, np.nan, 1, 0, 0, 0), "non-finite"),
+        ((np.inf, 0, 0, 1, 0, 0, 0), "non-finite"),
         ((0, 0, 0, 0, 0, 0, 0), "no organism type of interest"),
         ((0, 0, 0, 0.5, 0, 0, 0), "0 or 1"),
         ((9.0, 0, 0, 1, 0, 0, 0), "exceeds"),

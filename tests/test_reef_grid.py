@@ -87,7 +87,7 @@ def solve(env: ReefGridEnv) -> tuple[float, int, dict]:
             _, r, term, trunc, info = env.step(a)
             total += float(r)
             steps += 1
-            assert info["failure"] is None, info
+            assert info["failure_reason"] == "", info
             if term or trunc:
                 return total, steps, info
 
@@ -97,7 +97,7 @@ def test_bfs_agent_solves_fixed_layout(colour):
     env = gym.make("ReefGrid-Fixed-v0", context=colour)
     env.reset(seed=0)
     total, steps, info = solve(env.unwrapped)
-    assert info["success"] and info["is_success"] and info["found"] == 5
+    assert info["is_success"] and info["found"] == 5
     assert steps <= 20 < env.unwrapped.max_steps
     # 1000 for the last ball, 10 for each earlier find (several can fall in one step)
     assert 1000.0 < total <= 1040.0 and (total - 1000.0) % 10.0 == 0.0
@@ -108,7 +108,7 @@ def test_bfs_agent_solves_random_layouts():
     for seed in range(20):
         env.reset(seed=seed)
         _, steps, info = solve(env)
-        assert info["success"] and steps < env.max_steps
+        assert info["is_success"] and steps < env.max_steps
 
 
 # ------------------------------------------------------------------------------------------
@@ -133,7 +133,7 @@ def test_finds_pay_once_and_the_last_one_terminates():
     assert rewards == [0.0, 0.0, 10.0, 10.0, 10.0, 10.0, 1000.0]
     assert [s[3]["found"] for s in steps] == [0, 0, 1, 2, 3, 4, 5]
     assert [s[1] for s in steps] == [False] * 6 + [True]
-    assert steps[-1][3]["success"] and steps[-1][3]["failure"] is None
+    assert steps[-1][3]["is_success"] and steps[-1][3]["failure_reason"] == ""
     assert env.ball_positions()["red"] == []  # collected: removed from the grid
     assert env.grid.get(2, 1) is None
 
@@ -161,7 +161,7 @@ def test_wall_collision_fails():
     steps = rollout(env, [LEFT, FORWARD])
     assert [s[0] for s in steps] == [0.0, -1000.0]
     assert steps[-1][1] and not steps[-1][2]
-    assert steps[-1][3]["failure"] == "wall" and not steps[-1][3]["success"]
+    assert steps[-1][3]["failure_reason"] == "wall" and not steps[-1][3]["is_success"]
     assert env.agent_pos == (1, 3)  # did not move into the wall
 
 
@@ -172,7 +172,7 @@ def test_wrong_colour_collision_fails_but_passing_it_does_not():
     steps = rollout(env, [RIGHT, FORWARD, FORWARD])
     assert [s[0] for s in steps] == [0.0, 0.0, 0.0] and not any(s[1] for s in steps)
     ((r, term, _, info),) = rollout(env, [FORWARD])  # into the blue ball
-    assert (r, term, info["failure"]) == (-1000.0, True, "wrong_organism")
+    assert (r, term, info["failure_reason"]) == (-1000.0, True, "wrong_organism")
     assert env.ball_positions()["blue"] == [(4, 3)]
 
 
@@ -180,7 +180,7 @@ def test_same_ball_is_a_target_for_its_own_colour():
     env = ReefGridEnv(layout=ROW_OF_FIVE, context="blue")
     env.reset(seed=0)
     steps = rollout(env, [RIGHT, FORWARD, FORWARD])  # to (3,3), next to the blue ball
-    assert steps[-1][0] == 1000.0 and steps[-1][1] and steps[-1][3]["success"]
+    assert steps[-1][0] == 1000.0 and steps[-1][1] and steps[-1][3]["is_success"]
 
 
 def test_bumping_into_a_ball_of_interest_collects_it():
@@ -190,7 +190,7 @@ def test_bumping_into_a_ball_of_interest_collects_it():
     _, info = env.reset(seed=0)
     assert info["found"] == 0
     ((r, term, _, info),) = rollout(env, [FORWARD])
-    assert (r, term, info["found"], info["failure"]) == (10.0, False, 1, None)
+    assert (r, term, info["found"], info["failure_reason"]) == (10.0, False, 1, "")
     assert env.agent_pos == (2, 2) and env.ball_positions()["red"] == [(3, 3)]
 
 
