@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: install run test test-fast lint bench clean
+.PHONY: install run rollout test bench clean
 
 install: $(STAMP)
 
@@ -15,7 +15,17 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt torch==2.13.0 -e '.[tests]'
 	touch $(STAMP)
 
+QUICK  := -f $(OUT)/logs -tb $(OUT)/tb --seed 0 --verbose 0
+
+# The main job on an embedded default: cDDQN and the MoE on the fixed grid (zoo_configs/quick),
+# then both policies' per-task returns on the train and test tasks (about 6 minutes, 2 cores).
 run: install
+	$(PY) -m reef_sb3.train --algo ddqn --env ReefGrid-Fixed-v0 -conf zoo_configs/quick/ddqn.yml $(QUICK)
+	$(PY) -m reef_sb3.train --algo moe --env ReefGrid-Fixed-v0 -conf zoo_configs/quick/moe.yml $(QUICK)
+	$(PY) -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
+	$(PY) -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
+
+rollout: install
 	$(PY) -m reef_sb3.rollout --out $(OUT)/rollout
 
 test: install

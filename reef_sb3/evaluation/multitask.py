@@ -177,6 +177,37 @@ class MultiTaskEvaluator:
         self._envs: dict[int, DummyVecEnv] = {}
         self._warned_no_success = False
 
+    def attach_results_file(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        resume: bool = False,
+        run_seed: int | None = None,
+        method: str | None = None,
+    ) -> None:
+        """Write results to ``path`` from now on, for evaluators made before their run folder
+        existed (``reef-train`` gives each rl_zoo3 run its ``results.npz``). Keeps the seed and
+        method unless given; refuses once rows exist in memory.
+
+        :raises RuntimeError: the evaluator already holds evaluations.
+        :raises FileExistsError: ``path`` exists and ``resume`` is False.
+        """
+        old = self.writer
+        if old.last_timestep is not None:
+            raise RuntimeError("attach_results_file() must come before the first evaluation")
+        self.writer = ResultsWriter(
+            path,
+            task_names=old.task_names,
+            task_sets=old.task_sets,
+            contexts=old.contexts,
+            n_episodes=old.n_episodes,
+            seed=old.seed if run_seed is None else run_seed,
+            method=old.method if method is None else method,
+            env_id=old.env_id,
+            eval_seed=old.eval_seed,
+            resume=resume,
+        )
+
     # -- task metadata --------------------------------------------------------------------
     @property
     def task_names(self) -> list[str]:
@@ -346,16 +377,17 @@ class MultiTaskEvalCallback(EventCallback):
     """Evaluate ``self.model`` on every train and test task during ``learn`` (cf. SB3's
     ``EvalCallback``, whose fixed ``eval/mean_reward`` key cannot tell tasks apart).
 
-    Every ``eval_freq`` calls of the callback (``n_calls``; with ``n_envs`` envs a call is
-    ``n_envs`` steps, as for ``EvalCallback``), and at the start of training if
-    ``eval_at_start`` (step ``num_timesteps``, 0 for a fresh model), it runs
+    Whenever ``num_timesteps`` reaches a multiple of ``eval_freq`` (in environment steps, all
+    envs together; so a resumed run keeps the same evaluation points), and at the start of
+    training if ``eval_at_start`` (step ``num_timesteps``, 0 for a fresh model), it runs
     :meth:`MultiTaskEvaluator.evaluate` with the model's logger (keys in the module docstring)
     and appends a row to the evaluator's results file. An evaluation at a step not after the
     file's last row (e.g. the start of a resumed run) is skipped.
 
     :param evaluator: the evaluator; or None and give its arguments as ``evaluator_kwargs``
         (e.g. from an rl_zoo3 YAML ``callback:`` entry).
-    :param eval_freq: evaluate every ``eval_freq`` callback calls (<= 0: never, except at start).
+    :param eval_freq: evaluate every ``eval_freq`` environment steps (<= 0: never, except at
+        start).
     :param eval_at_start: also evaluate in ``_on_training_start``.
     :param best_model_save_path: folder to save ``best_model.zip`` in whenever the train IQM
         return improves.
@@ -413,7 +445,8 @@ class MultiTaskEvalCallback(EventCallback):
             self._evaluate()
 
     def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+        steps, previous = self.num_timesteps, self.num_timesteps - self.model.n_envs
+        if self.eval_freq > 0 and steps // self.eval_freq > previous // self.eval_freq:
             return self._evaluate()
         return True
 

@@ -1,0 +1,209 @@
+"""``reef-train`` on rl_zoo3: run folders, TensorBoard, interruption and resume, bad input."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import reef_sb3.zoo  # noqa: F401  (registers ddqn and moe with rl_zoo3)
+from reef_sb3.ddqn import DDQN
+from reef_sb3.evaluation import load_results
+from reef_sb3.moe import MixtureOfExperts
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = "ReefGrid-Fixed-v0"
+
+EXPERT = {
+    "policy": "MlpPolicy",
+    "policy_kwargs": "dict(net_arch=[32])",
+    "env_kwargs": {"tasks": "reef_grid/train"},
+    "learning_starts": 100,
+    "buffer_size": 5000,
+}
+
+
+def evaluation(method: str, **extra) -> list:
+    kwargs = {
+        "env_id": ENV,
+        "train_tasks": "reef_grid/train",
+        "test_tasks": "reef_grid/test",
+        "n_eval_episodes": 1,
+        "method": method,
+        **extra,
+    }
+    return [{"reef_sb3.MultiTaskEvalCallback": kwargs}]
+
+
+def write_config(tmp_path: Path, algo: str, **changes) -> Path:
+    if algo == "moe":
+        config = {**EXPERT, "expert_algo": "ddqn", "chunk_steps": 160, "n_timesteps": 320}
+        config["callback"] = evaluation("moe")
+    else:
+        config = {**EXPERT, "env_wrapper": "reef_sb3.ContextObservation", "n_timesteps": 300}
+        config["callback"] = evaluation("cddqn", eval_freq=150)
+    config.update(changes)
+    path = tmp_path / f"{algo}.yml"
+    path.write_text(yaml.safe_dump({ENV: config}))
+    return path
+
+
+def reef_train(
+    tmp_path: Path, *args: str, wait: bool = True
+) -> subprocess.CompletedProcess | subprocess.Popen:
+    command = [sys.executable, "-m", "reef_sb3.train", *args]
+    if wait:
+        return subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    return subprocess.Popen(
+        command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+
+
+def scalar_tags(tb_dir: Path) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags: set[str] = set()
+    for event_file in tb_dir.rglob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(event_file.parent), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        tags |= set(accumulator.Tags()["scalars"])
+    return tags
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "moe"])
+def test_reef_train_creates_the_run_folder_tensorboard_and_a_loadable_model(tmp_path, algo):
+    config = write_config(tmp_path, algo)
+    done = reef_train(
+        tmp_path, "--algo", algo, "--env", ENV, "-conf", str(config), "-tb", "tb", "--seed", "3"
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "logs" / algo / f"{ENV}_1"
+    assert (run / ENV / "config.yml").is_file() and (run / ENV / "args.yml").is_file()
+    results = load_results(run / "results.npz")
+    assert results.returns.shape[1:] == (6, 1) and str(results.method) in ("cddqn", "moe")
+    tags = scalar_tags(tmp_path / "tb")
+    assert {
+        "eval/train/red/mean_return",
+        "eval/test/blue/success_rate",
+        "eval/test/iqm_return",
+    } <= tags
+    if algo == "ddqn":
+        model = DDQN.load(run / f"{ENV}.zip")
+        assert model.num_timesteps == 300 and "train/loss" in tags
+        assert (run / "best_model.zip").is_file() and list(run.glob("rl_model_*_steps.zip"))
+        assert results.timesteps.tolist() == [0, 150, 300]
+    else:
+        moe = MixtureOfExperts.load(run / f"{ENV}.zip")
+        assert moe.n_experts == 4 and moe.steps_per_policy == 320
+        assert results.timesteps.tolist() == [160, 320]  # one row per lock-step chunk
+
+
+def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
+    config = write_config(
+        tmp_path, "ddqn", n_timesteps=4000, callback=evaluation("cddqn", eval_freq=1000)
+    )
+    process = reef_train(
+        tmp_path,
+        "--algo",
+        "ddqn",
+        "--env",
+        ENV,
+        "-conf",
+        str(config),
+        "--save-freq",
+        "500",
+        wait=False,
+    )
+    run = tmp_path / "logs" / "ddqn" / f"{ENV}_1"
+    deadline = time.time() + 240
+    while not list(run.glob("rl_model_1000_steps.zip")) and time.time() < deadline:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGTERM, output[-3000:]
+    assert not (run / f"{ENV}.zip").exists()  # not mistaken for a finished run
+    interrupted = yaml.safe_load((run / "interrupted.json").read_text())
+    steps = interrupted["num_timesteps"]
+    assert 1000 <= steps < 4000 and interrupted["signal"] == "SIGTERM"
+    assert (run / f"rl_model_replay_buffer_{steps}_steps.pkl").is_file()
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    rows_before = load_results(run / "results.npz").timesteps.tolist()
+
+    resumed = reef_train(tmp_path, "--resume", str(run))
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    model = DDQN.load(run / f"{ENV}.zip")
+    assert model.num_timesteps == 4000
+    model.load_replay_buffer(run / "replay_buffer.pkl")
+    # The buffer continued, it did not restart (from scratch it would hold 4000 - steps). SB3
+    # drops the transition of the step on which a callback stops training: one in all.
+    assert model.replay_buffer.size() == 4000 - 1
+    appended = {"results.npz", "0.monitor.csv", "best_model.zip"}
+    for path, content in before.items():
+        if path.name not in appended:
+            assert path.read_bytes() == content, f"{path} was overwritten"
+    assert (run / "0.monitor.csv").read_bytes().startswith(before[run / "0.monitor.csv"])
+    rows_after = load_results(run / "results.npz").timesteps.tolist()
+    assert rows_after[: len(rows_before)] == rows_before and rows_after[-1] == 4000
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--algo", "nope", "--env", ENV], "invalid choice: 'nope'"),
+        (["--algo", "ddqn", "--env", "ReefGrid-Fixd-v0"], "not found in gym registry"),
+        (
+            ["--algo", "ddqn", "--env", ENV, "--env-kwargs", "tasks:'reef_grid/nope'"],
+            "reef_grid/train",
+        ),
+        (
+            ["--algo", "ddqn", "--env", ENV, "-params", "learning_rat:0.1"],
+            "unknown hyperparameter(s) ['learning_rat']",
+        ),
+    ],
+)
+def test_bad_input_stops_with_one_clear_message(tmp_path, args, message):
+    config = write_config(tmp_path, "ddqn")
+    done = reef_train(tmp_path, *args, "-conf", str(config))
+    assert done.returncode == 2
+    assert message in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_a_model_for_another_observation_size_is_refused(tmp_path):
+    import gymnasium as gym
+
+    unwrapped = DDQN("MlpPolicy", gym.make(ENV), learning_starts=10)  # no context: 347 inputs
+    unwrapped.save(tmp_path / "other.zip")
+    config = write_config(tmp_path, "ddqn")
+    done = reef_train(
+        tmp_path,
+        "--algo",
+        "ddqn",
+        "--env",
+        ENV,
+        "-conf",
+        str(config),
+        "-i",
+        str(tmp_path / "other.zip"),
+    )
+    assert done.returncode == 2 and "Observation spaces do not match" in done.stderr
+
+
+def test_rl_zoo3s_own_train_runs_the_zoo_config(tmp_path):
+    from stable_baselines3 import DQN
+
+    command = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", "dqn", "--env", "ReefAUV-v0",
+        "--gym-packages", "reef_sb3", "-conf", str(REPO / "zoo_configs" / "dqn.yml"),
+        "-n", "300", "--eval-freq", "-1", "--num-threads", "1", "-params", "learning_starts:100",
+        "-f", str(tmp_path),
+    ]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-3000:]
+    model = DQN.load(tmp_path / "dqn" / "ReefAUV-v0_1" / "ReefAUV-v0.zip")
+    assert model.observation_space.shape == (43 + 7,) and model.num_timesteps == 300

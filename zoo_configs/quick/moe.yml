@@ -1,0 +1,26 @@
+# A quick mixture of experts on the fixed grid for `make run`: the settings of quick/ddqn.yml
+# for each of the four experts (50k steps each, 200k in all).
+ReefGrid-Fixed-v0:
+  expert_algo: ddqn
+  chunk_steps: 10000
+  n_timesteps: 50000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  env_kwargs:
+    tasks: reef_grid/train
+  learning_rate: !!float 1e-3
+  buffer_size: 50000
+  learning_starts: 1000
+  batch_size: 64
+  train_freq: 4
+  target_update_interval: 500
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.05
+  n_steps: 3
+  callback:
+    - reef_sb3.MultiTaskEvalCallback:
+        env_id: ReefGrid-Fixed-v0
+        train_tasks: reef_grid/train
+        test_tasks: reef_grid/test
+        n_eval_episodes: 5
+        method: moe
