@@ -22,7 +22,7 @@ from pybullet_utils.bullet_client import BulletClient
 from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField
 from reef_sb3.envs.torpedo import TorpedoAUV
 from reef_sb3.envs.torpedo_params import TorpedoParams
-from reef_sb3.tasks import resolve_tasks, validate_context
+from reef_sb3.tasks import check_interest_mask, resolve_tasks, validate_context
 
 CONTEXT_DIM = 7
 """Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4)."""
@@ -53,13 +53,7 @@ def validate_auv_context(context: Any) -> np.ndarray:
     current, mask = c[:3], c[3:]
     if np.any(np.abs(current) > MAX_CURRENT):
         raise ValueError(f"context current {current.tolist()} exceeds +-{MAX_CURRENT} m/s")
-    if not np.all((mask == 0.0) | (mask == 1.0)):
-        raise ValueError(f"context organism mask must be 0 or 1 per type, got {mask.tolist()}")
-    if not mask.any():
-        raise ValueError(
-            f"context has no organism type of interest (mask {mask.tolist()} over "
-            f"{list(TYPE_NAMES)}): at least one entry must be 1"
-        )
+    check_interest_mask(mask, TYPE_NAMES, "organism type")
     return c
 
 

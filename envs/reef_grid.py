@@ -13,7 +13,14 @@ from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Ball, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
-from reef_sb3.tasks import GRID_COLOURS, GRID_CONTEXT_DIM, Task, resolve_tasks, validate_context
+from reef_sb3.tasks import (
+    GRID_COLOURS,
+    GRID_CONTEXT_DIM,
+    Task,
+    check_interest_mask,
+    resolve_tasks,
+    validate_context,
+)
 
 __all__ = ["FIXED_LAYOUT", "ReefGridEnv", "context_from_colours"]
 
@@ -315,13 +322,7 @@ class ReefGridEnv(MiniGridEnv):
         if isinstance(value, str) or (is_names and len(value) > 0):
             return context_from_colours(value)
         ctx = validate_context(value, GRID_CONTEXT_DIM, name=name)
-        if not np.all((ctx == 0.0) | (ctx == 1.0)):
-            raise ValueError(f"{name} must be 0/1 over {list(GRID_COLOURS)}, got {ctx.tolist()}")
-        if not ctx.any():
-            raise ValueError(
-                f"{name} has no colour of interest (all zeros); set at least one of "
-                f"{list(GRID_COLOURS)} to 1"
-            )
+        check_interest_mask(ctx, GRID_COLOURS, "colour")
         return ctx
 
     def _set_context(self, value: Any, name: str | None = None) -> None:

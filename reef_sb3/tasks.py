@@ -127,6 +127,20 @@ def validate_context(
     return arr
 
 
+def check_interest_mask(mask: np.ndarray, names: Sequence[str], what: str) -> None:
+    """Raise ``ValueError`` unless ``mask`` (one entry per name in ``names``) is 0 or 1 per
+    entry with at least one 1; ``what`` names the items, e.g. ``"organism type"``."""
+    if not np.all((mask == 0.0) | (mask == 1.0)):
+        raise ValueError(
+            f"context {what} mask must be 0 or 1 per entry over {list(names)}, got {mask.tolist()}"
+        )
+    if not mask.any():
+        raise ValueError(
+            f"context has no {what} of interest (mask {mask.tolist()} over {list(names)}): "
+            "at least one entry must be 1"
+        )
+
+
 # --------------------------------------------------------------------------------------------
 # Task
 # --------------------------------------------------------------------------------------------

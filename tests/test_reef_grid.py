@@ -366,7 +366,7 @@ def test_context_arguments_and_precedence():
         ([np.nan, 0, 0, 0, 0, 1], "non-finite"),
         ([np.inf, 0, 0, 0, 0, 1], "non-finite"),
         ([0, 0, 0, 0, 0, 0], "no colour of interest"),
-        ([0.5, 0, 0, 0, 0, 0], "0/1"),
+        ([0.5, 0, 0, 0, 0, 0], "0 or 1"),
         ("pink", "unknown colour.*'red', 'blue', 'green', 'yellow', 'purple', 'grey'"),
         ("red+black", "unknown colour"),
     ],
