@@ -11,10 +11,11 @@ from reef_sb3.evaluation import MultiTaskEvaluator
 from reef_sb3.wrappers import ContextObservation
 
 UNTRAINED_AT_MOST = 0.0
-"""An untrained policy finds no ball: it turns in place (0) or runs into a wall (-1000)."""
+"""An untrained policy finds no ball: it turns in place (0) or runs into a wall (-1000);
+measured -500 (two tasks each way) for this seed."""
 TRAINED_AT_LEAST = 200.0
 """Solving one of the four train tasks in full (1030-1040) already gives a mean above 250;
-measured 515 for this seed (and 262 and 517 for seeds 1 and 2) after 50k steps."""
+measured 520 for this seed after 50k steps (about 260-520 over seeds 0-2)."""
 
 
 @pytest.mark.slow
@@ -40,5 +41,6 @@ def test_cddqn_learns_the_fixed_grid_train_tasks():
     untrained = evaluator.evaluate(model, 0)["train"]["mean_return"]
     model.learn(50_000)
     trained = evaluator.evaluate(model, 50_000)["train"]["mean_return"]
+    print(f"cDDQN mean train return: untrained {untrained:.1f}, after 50k steps {trained:.1f}")
     assert untrained <= UNTRAINED_AT_MOST
     assert trained >= TRAINED_AT_LEAST, f"mean train return {trained} after 50k steps"
