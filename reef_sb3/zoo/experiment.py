@@ -9,7 +9,8 @@
   ``best_model.zip`` into the run folder;
 * hyperparameter keys the algorithm does not accept are rejected with one message;
 * ``--algo moe`` trains a mixture of experts (:func:`reef_sb3.moe.train_experts`): rl_zoo3
-  reads and saves its config and lays out its run folder; this class trains and saves it.
+  reads and saves its config and lays out its run folder; this class trains and saves it;
+* ``-optimize`` tunes either method on the train-set IQM (:mod:`reef_sb3.zoo.tuning`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from reef_sb3.evaluation import MultiTaskEvalCallback
 from reef_sb3.moe import MixtureOfExperts, resolve_algo, train_experts
 from reef_sb3.zoo.algos import ALGOS
+from reef_sb3.zoo.tuning import TuningMixin
 
 INTERRUPTED_FILE = "interrupted.json"
 """Written into the run folder when a signal stopped training (steps done, total, signal)."""
@@ -120,7 +122,7 @@ class MoERun:
     callbacks: list[BaseCallback] = field(default_factory=list)
 
 
-class ReefExperimentManager(ExperimentManager):
+class ReefExperimentManager(TuningMixin, ExperimentManager):
     """rl_zoo3's experiment manager for reef-sb3 runs (see the module docstring).
 
     :param resume_dir: continue the run in this folder (``reef-train --resume``).
@@ -138,7 +140,7 @@ class ReefExperimentManager(ExperimentManager):
 
     # -- set-up ---------------------------------------------------------------------------
     def setup_experiment(self) -> tuple[Any, dict[str, Any]] | None:
-        if self.algo != "moe":
+        if self.algo != "moe" or self.optimize_hyperparameters:
             return super().setup_experiment()
         unprocessed, saved_hyperparams = self.read_hyperparameters()
         hyperparams, _, self.callbacks, _ = self._preprocess_hyperparams(unprocessed)

@@ -1,0 +1,716 @@
+"""Optuna studies for cDDQN (``--algo ddqn``) and the mixture of experts (``--algo moe``).
+
+``reef-train --algo ddqn|moe --env ENV -optimize --n-trials N`` tunes with rl_zoo3's flags
+(``-optimize``, ``--n-trials``, ``--max-total-trials``, ``--n-jobs``, ``--sampler``,
+``--pruner``, ``--n-startup-trials``, ``--n-evaluations``, ``--storage``, ``--study-name``,
+``--no-optim-plots``); ``-n`` sets the budget of each trial (per expert for the MoE).
+
+**Search space** (``HYPERPARAMS_SAMPLER["ddqn"]`` and ``["moe"]``, the same for both: for the
+MoE it is the experts' shared hyperparameters; ``HYPERPARAMS_CONVERTER`` maps a trial's params
+back to hyperparameters, as rl_zoo3's ``--trial-id`` needs):
+
+=========================  ==========================================================
+``learning_rate``          log-uniform 1e-5 .. 3e-3
+``batch_size``             32, 64, 128, 256
+``buffer_size``            1e4, 5e4, 1e5, 5e5, 1e6 (a trial caps it at its budget: a
+                           larger buffer never fills, so it trains the same)
+``target_update_interval`` log-int 100 .. 10000
+``train_freq``             1, 2, 4, 8
+``exploration_fraction``   uniform 0.05 .. 0.5
+``exploration_final_eps``  uniform 0.01 .. 0.2
+``net_width``              32, 64, 128, 256: ``policy_kwargs.net_arch = [w, w]`` (merged
+                           over the config's other ``policy_kwargs``)
+=========================  ==========================================================
+
+Every other key comes from the config (``-conf``) as in a normal run.
+
+**Objective**: the IQM return over the *training* tasks of the multi-task evaluation (the
+evaluator of the config's ``MultiTaskEvalCallback``, else one built from ``env_kwargs.tasks``
+and the matching ``.../test`` set, ``--eval-episodes`` episodes per task), at the last of
+``--n-evaluations`` evaluation points (every ``n_timesteps / n_evaluations`` steps; for the MoE
+after each lock-step chunk of that size). Each point is reported to Optuna (step = evaluation
+index 1..n) and the trial is pruned there if the pruner says so (``--pruner median|halving``).
+The test-task IQM is stored as the trial user attribute ``test_iqm`` (``train_iqm`` too), never
+optimised, so the test tasks stay unseen while tuning.
+
+**Storage**: ``--storage`` takes any Optuna RDB URL or a ``.log`` journal file path; default
+``sqlite:///<log-folder>/<algo>/<env>_optuna.db``. ``--study-name`` default ``<algo>_<env>``.
+Re-running the same command continues the study (``load_if_exists``). The study records
+``algo`` and ``env`` as user attributes; a study of another algo/env is refused.
+
+**Trial counting**: without ``--max-total-trials`` each process runs ``--n-trials`` new trials.
+With it, processes sharing the storage stop once the study holds that many *finished*
+(complete or pruned) trials; a process that sees the remaining slots taken by running trials
+waits for them. Trials are started under a file lock next to the storage file (for a server
+URL: a lock in the log folder, so only processes on one machine are serialised), so no slot is
+taken twice. Each running trial writes a heartbeat (system attr ``reef_heartbeat``) every
+``REEF_OPTUNA_HEARTBEAT`` seconds (env var, default 10); a running trial whose heartbeat is
+older than 3 intervals (its process was killed) is marked FAIL (user attr ``fail_reason``) and
+its slot is run again, so a killed study re-run with the same command reaches the total.
+
+**Report** (in ``<log-folder>/<algo>/<study-name>/``): ``best.yml``, the best trial's
+hyperparameters merged over the config's entry, keyed by env id (``reef-train -conf best.yml``
+trains with it); ``top_trials.md`` (also printed); ``trials.csv``; ``param_importances.md``;
+``optimization_history.png`` and ``param_importances.png`` when plotly+kaleido or matplotlib is
+installed (else a message says the plots were skipped).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import csv
+import fcntl
+import math
+import os
+import re
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import yaml
+from optuna.trial import TrialState
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+from rl_zoo3.utils import get_callback_list
+from stable_baselines3.common.callbacks import BaseCallback
+
+from reef_sb3.evaluation import MultiTaskEvalCallback, MultiTaskEvaluator
+from reef_sb3.zoo.algos import ALGOS
+
+HEARTBEAT_ENV = "REEF_OPTUNA_HEARTBEAT"
+"""Env var: seconds between heartbeats of a running trial (stale after 3 of them)."""
+HEARTBEAT_ATTR = "reef_heartbeat"
+TUNED_KEYS = (
+    "learning_rate",
+    "batch_size",
+    "buffer_size",
+    "target_update_interval",
+    "train_freq",
+    "exploration_fraction",
+    "exploration_final_eps",
+    "policy_kwargs",
+)
+"""Hyperparameters a trial sets (``policy_kwargs``: only its ``net_arch``)."""
+FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+
+
+def _config_error(message: str) -> Exception:
+    from reef_sb3.zoo.experiment import ConfigError  # lazy: experiment.py imports this module
+
+    return ConfigError(message)
+
+
+# -- search space ---------------------------------------------------------------------------
+def convert_ddqn_params(params: dict[str, Any]) -> dict[str, Any]:
+    """A trial's params -> DDQN hyperparameters (``net_width`` -> ``policy_kwargs``)."""
+    hyperparams = dict(params)
+    width = int(hyperparams.pop("net_width"))
+    hyperparams["policy_kwargs"] = {"net_arch": [width, width]}
+    return hyperparams
+
+
+def sample_ddqn_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """cDDQN's search space (module docstring); also the MoE experts' shared one."""
+    params = {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "batch_size": trial.suggest_categorical("batch_size", [32, 64, 128, 256]),
+        "buffer_size": trial.suggest_categorical(
+            "buffer_size", [10_000, 50_000, 100_000, 500_000, 1_000_000]
+        ),
+        "target_update_interval": trial.suggest_int(
+            "target_update_interval", 100, 10_000, log=True
+        ),
+        "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4, 8]),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 0.5),
+        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.01, 0.2),
+        "net_width": trial.suggest_categorical("net_width", [32, 64, 128, 256]),
+    }
+    return convert_ddqn_params(params)
+
+
+sample_moe_params = sample_ddqn_params
+convert_moe_params = convert_ddqn_params
+
+
+def register_samplers() -> None:
+    """Add ``ddqn`` and ``moe`` to rl_zoo3's ``HYPERPARAMS_SAMPLER``/``_CONVERTER``."""
+    HYPERPARAMS_SAMPLER["ddqn"] = sample_ddqn_params
+    HYPERPARAMS_SAMPLER["moe"] = sample_moe_params
+    HYPERPARAMS_CONVERTER["ddqn"] = convert_ddqn_params
+    HYPERPARAMS_CONVERTER["moe"] = convert_moe_params
+
+
+register_samplers()
+
+
+# -- evaluation during a trial --------------------------------------------------------------
+def _test_set_for(tasks: Any) -> Any:
+    if isinstance(tasks, str) and tasks.endswith("/train"):
+        return tasks[: -len("train")] + "test"
+    return None
+
+
+class _TrialEvaluation:
+    """Evaluates at the trial's points, reports the train IQM, stores the test IQM."""
+
+    def __init__(self, trial: optuna.Trial, evaluator: MultiTaskEvaluator, points: list[int]):
+        self.trial, self.evaluator, self.points = trial, evaluator, points
+        self.n_done = 0
+        self.pruned = False
+        self.value = -math.inf
+
+    def evaluate(self, policy: Any, timesteps: int) -> bool:
+        """Evaluate; return False when the trial should be pruned."""
+        result = self.evaluator.evaluate(policy, int(timesteps))
+        self.n_done += 1
+        self.value = float(result["train"]["iqm_return"])
+        self.trial.set_user_attr("train_iqm", self.value)
+        self.trial.set_user_attr("timesteps", int(timesteps))
+        if "test" in result:
+            self.trial.set_user_attr("test_iqm", float(result["test"]["iqm_return"]))
+        self.trial.report(self.value, self.n_done)
+        if self.trial.should_prune():
+            self.pruned = True
+        return not self.pruned
+
+
+class _TrialCallback(BaseCallback):
+    def __init__(self, evaluation: _TrialEvaluation) -> None:
+        super().__init__()
+        self.evaluation = evaluation
+
+    def _on_step(self) -> bool:
+        e = self.evaluation
+        if e.n_done < len(e.points) and self.num_timesteps >= e.points[e.n_done]:
+            return e.evaluate(self.model, self.num_timesteps)
+        return True
+
+
+class _Heartbeat:
+    def __init__(self, storage: Any, trial_id: int, interval: float) -> None:
+        self.storage, self.trial_id, self.interval = storage, trial_id, interval
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def beat(self) -> None:
+        self.storage.set_trial_system_attr(self.trial_id, HEARTBEAT_ATTR, time.time())
+
+    def _run(self) -> None:
+        while not self.stop.wait(self.interval):
+            with contextlib.suppress(Exception):
+                self.beat()
+
+    def __enter__(self) -> _Heartbeat:
+        self.beat()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+def _plain(value: Any) -> Any:
+    """YAML-safe copy: dicts, lists and numpy scalars to plain Python."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def merge_policy_kwargs(base: Any, net_arch: list[int]) -> Any:
+    """The config's ``policy_kwargs`` (a dict or an rl_zoo3 ``"dict(...)"`` string) with
+    ``net_arch`` replaced."""
+    if base is None:
+        return f"dict(net_arch={net_arch!r})"
+    if isinstance(base, dict):
+        return {**base, "net_arch": list(net_arch)}
+    text = str(base)
+    if re.search(r"net_arch\s*=", text):
+        return re.sub(r"net_arch\s*=\s*\[[^\]]*\]", f"net_arch={net_arch!r}", text, count=1)
+    inner = text.strip()[len("dict(") : -1].strip()
+    return f"dict(net_arch={net_arch!r}{', ' + inner if inner else ''})"
+
+
+def best_config(base: dict[str, Any], hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """``base`` (a config entry) with the tuned ``hyperparams`` merged over it."""
+    config = _plain(copy.deepcopy(dict(base)))
+    for key, value in _plain(hyperparams).items():
+        if key == "policy_kwargs":
+            config[key] = merge_policy_kwargs(config.get(key), value["net_arch"])
+        else:
+            config[key] = value
+    return config
+
+
+def top_trials_markdown(study: optuna.Study, n: int = 10) -> str:
+    """A Markdown table of the ``n`` best complete trials (train IQM, test IQM, params)."""
+    trials = sorted(
+        (t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE),
+        key=lambda t: -(t.value if t.value is not None else -math.inf),
+    )[:n]
+    names = sorted({k for t in trials for k in t.params})
+    header = ["rank", "trial", "train IQM", "test IQM", *names]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+
+    def fmt(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    for rank, t in enumerate(trials, 1):
+        row = [rank, t.number, t.value, t.user_attrs.get("test_iqm", "")]
+        row += [t.params.get(k, "") for k in names]
+        lines.append("| " + " | ".join(fmt(v) for v in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_trials_csv(study: optuna.Study, path: Path) -> None:
+    """Every trial as a CSV row: number, state, value, user attrs, params (no pandas)."""
+    trials = study.get_trials(deepcopy=False)
+    attrs = sorted({k for t in trials for k in t.user_attrs})
+    params = sorted({k for t in trials for k in t.params})
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["number", "state", "value", *attrs, *(f"params_{k}" for k in params)])
+        for t in trials:
+            row = [t.number, t.state.name, t.value]
+            row += [t.user_attrs.get(k, "") for k in attrs]
+            writer.writerow(row + [t.params.get(k, "") for k in params])
+
+
+# -- the mixin ------------------------------------------------------------------------------
+class TuningMixin:
+    """``ExperimentManager`` methods for Optuna studies of ``ddqn`` and ``moe`` (module
+    docstring). Use as ``class ReefExperimentManager(TuningMixin, ExperimentManager)``."""
+
+    # -- rl_zoo3 hooks --------------------------------------------------------------------
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        hyperparams, saved = super().read_hyperparameters()  # type: ignore[misc]
+        self._tuning_base = copy.deepcopy(dict(saved))
+        return hyperparams, saved
+
+    def _create_sampler(self, sampler_method: str) -> optuna.samplers.BaseSampler:
+        if sampler_method not in ("random", "tpe", "auto"):
+            raise _config_error(f"unknown --sampler {sampler_method!r}: random, tpe or auto")
+        try:
+            return super()._create_sampler(sampler_method)  # type: ignore[misc]
+        except ImportError as error:
+            raise _config_error(
+                f"--sampler {sampler_method} needs a package that is not installed ({error})"
+            ) from error
+
+    def _create_pruner(self, pruner_method: str) -> optuna.pruners.BasePruner:
+        if pruner_method not in ("halving", "median", "none"):
+            raise _config_error(f"unknown --pruner {pruner_method!r}: halving, median or none")
+        return super()._create_pruner(pruner_method)  # type: ignore[misc]
+
+    # -- storage --------------------------------------------------------------------------
+    @property
+    def tuning_study_name(self) -> str:
+        return self.study_name or f"{self.algo}_{self.env_name}"  # type: ignore[attr-defined]
+
+    def _storage_location(self) -> tuple[str, str]:
+        """(storage URL or journal path, lock file path)."""
+        folder = Path(self.log_folder, self.algo)  # type: ignore[attr-defined]
+        folder.mkdir(parents=True, exist_ok=True)
+        url = self.storage  # type: ignore[attr-defined]
+        if url is None:
+            url = f"sqlite:///{folder / f'{self.env_name}_optuna.db'}"  # type: ignore[attr-defined]
+        lock = str(folder / f".{self.tuning_study_name}.lock")
+        path = None
+        if url.endswith(".log"):
+            Path(url).parent.mkdir(parents=True, exist_ok=True)
+            path = url
+        elif url.startswith("sqlite:///") and url[len("sqlite:///") :] not in ("", ":memory:"):
+            path = url[len("sqlite:///") :]
+        if path is not None and Path(path).parent.is_dir():
+            lock = path + ".reef-lock"
+        return url, lock
+
+    @staticmethod
+    def _open_storage(url: str) -> Any:
+        try:
+            if url.endswith(".log"):
+                return optuna.storages.JournalStorage(
+                    optuna.storages.journal.JournalFileBackend(url)
+                )
+            kwargs: dict[str, Any] = {}
+            if url.startswith("sqlite:///"):
+                kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}
+            return optuna.storages.RDBStorage(url, **kwargs)
+        except Exception as error:
+            message = str(error).strip().splitlines()[0] if str(error).strip() else ""
+            raise _config_error(
+                f"cannot open Optuna storage {url!r}: {type(error).__name__}: {message}"
+            ) from error
+
+    def _open_study(self) -> optuna.Study:
+        self._storage_url, self._lock_path = self._storage_location()
+        with self._study_lock():  # one process at a time creates the schema and the study
+            study = self._create_study(self._open_storage(self._storage_url))
+        return study
+
+    def _create_study(self, storage: Any) -> optuna.Study:
+        name = self.tuning_study_name
+        study = optuna.create_study(
+            storage=storage,
+            study_name=name,
+            sampler=self._create_sampler(self.sampler),  # type: ignore[attr-defined]
+            pruner=self._create_pruner(self.pruner),  # type: ignore[attr-defined]
+            load_if_exists=True,
+            direction="maximize",
+        )
+        env = self.env_name.gym_id  # type: ignore[attr-defined]
+        attrs = study.user_attrs
+        if "algo" in attrs or "env" in attrs:
+            if (attrs.get("algo"), attrs.get("env")) != (self.algo, env):  # type: ignore[attr-defined]
+                raise _config_error(
+                    f"study {name!r} in {self._storage_url} belongs to --algo "
+                    f"{attrs.get('algo')} --env {attrs.get('env')}, not --algo "
+                    f"{self.algo} --env {env}; pick another --study-name"  # type: ignore[attr-defined]
+                )
+        else:
+            import sys
+
+            study.set_user_attr("algo", self.algo)  # type: ignore[attr-defined]
+            study.set_user_attr("env", env)
+            study.set_user_attr("command", " ".join(sys.orig_argv))
+        if study.trials and self.seed is not None:  # type: ignore[attr-defined]
+            # A re-run with the same --seed must not replay the configurations already tried.
+            seed = self.seed  # type: ignore[attr-defined]
+            self.seed = int(seed) + len(study.trials)  # type: ignore[attr-defined]
+            try:
+                study.sampler = self._create_sampler(self.sampler)  # type: ignore[attr-defined]
+            finally:
+                self.seed = seed  # type: ignore[attr-defined]
+        return study
+
+    @contextlib.contextmanager
+    def _study_lock(self) -> Iterator[None]:
+        with self._thread_lock, open(self._lock_path, "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+
+    def _fail_stale(self, study: optuna.Study) -> None:
+        now, grace = time.time(), 3 * self._heartbeat
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            start = t.datetime_start.timestamp() if t.datetime_start else now
+            last = float(t.system_attrs.get(HEARTBEAT_ATTR, start))
+            if now - last > grace:
+                with contextlib.suppress(Exception):
+                    study._storage.set_trial_user_attr(
+                        t._trial_id, "fail_reason", f"no heartbeat for {now - last:.0f} s"
+                    )
+                    study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+                    print(f"Trial {t.number} had no heartbeat for {now - last:.0f} s: marked FAIL")
+
+    def _next_trial(self, study: optuna.Study, started: int) -> optuna.Trial | None | bool:
+        """A new trial, None when this process is done, False to wait and ask again."""
+        with self._study_lock():
+            self._fail_stale(study)
+            if self.max_total_trials is None:  # type: ignore[attr-defined]
+                return study.ask() if started < self.n_trials else None  # type: ignore[attr-defined]
+            trials = study.get_trials(deepcopy=False)
+            finished = sum(t.state in FINISHED for t in trials)
+            running = sum(t.state == TrialState.RUNNING for t in trials)
+            waiting = sum(t.state == TrialState.WAITING for t in trials)
+            if finished >= self.max_total_trials:  # type: ignore[attr-defined]
+                return None
+            if finished + running >= self.max_total_trials and not waiting:  # type: ignore[attr-defined]
+                return False
+            trial = study.ask()
+            study._storage.set_trial_system_attr(trial._trial_id, HEARTBEAT_ATTR, time.time())
+            return trial
+
+    def _worker(self, study: optuna.Study) -> None:
+        started, said_waiting = 0, False
+        while not self._stop.is_set():
+            trial = self._next_trial(study, started)
+            if trial is None:
+                return
+            if trial is False:
+                if not said_waiting:
+                    print("All remaining trials are running elsewhere: waiting for them")
+                    said_waiting = True
+                self._stop.wait(min(self._heartbeat, 5.0))
+                continue
+            said_waiting = False
+            started += 1
+            self._run_trial(study, trial)
+
+    def _run_trial(self, study: optuna.Study, trial: optuna.Trial) -> None:
+        state, value = TrialState.FAIL, None
+        with _Heartbeat(study._storage, trial._trial_id, self._heartbeat):
+            try:
+                value = self.objective(trial)
+                state = TrialState.COMPLETE
+            except optuna.TrialPruned:
+                state = TrialState.PRUNED
+            except KeyboardInterrupt:
+                trial.set_user_attr("fail_reason", "interrupted")
+                self._stop.set()
+            finally:
+                try:
+                    study.tell(trial, value if state == TrialState.COMPLETE else None, state=state)
+                except Exception as error:  # e.g. marked FAIL as stale by another process
+                    print(f"Could not record trial {trial.number}: {error}")
+        shown = "" if value is None else f": train IQM {value:.3f}"
+        test = trial.user_attrs.get("test_iqm") if hasattr(trial, "user_attrs") else None
+        test_text = "" if test is None else f", test IQM {test:.3f}"
+        print(f"Trial {trial.number} {state.name.lower()}{shown}{test_text}")
+
+    # -- objective ------------------------------------------------------------------------
+    def _trial_evaluator(self, callbacks: list[BaseCallback]) -> MultiTaskEvaluator:
+        for callback in callbacks:
+            if isinstance(callback, MultiTaskEvalCallback):
+                callback.evaluator.verbose = 0
+                return callback.evaluator
+        env_kwargs = dict(self.env_kwargs or {})  # type: ignore[attr-defined]
+        if "tasks" not in env_kwargs:
+            raise _config_error(
+                f"-optimize needs a MultiTaskEvalCallback in the config or env_kwargs.tasks "
+                f"for {self.env_name}"  # type: ignore[attr-defined]
+            )
+        tasks = env_kwargs.pop("tasks")
+        return MultiTaskEvaluator(
+            self.env_name.gym_id,  # type: ignore[attr-defined]
+            tasks,
+            _test_set_for(tasks),
+            n_eval_episodes=self.n_eval_episodes,  # type: ignore[attr-defined]
+            env_kwargs=env_kwargs,
+            method=self.algo,  # type: ignore[attr-defined]
+        )
+
+    def objective(self, trial: optuna.Trial) -> float:
+        algo, n_timesteps = self.algo, int(self.n_timesteps)  # type: ignore[attr-defined]
+        kwargs = copy.deepcopy(self._hyperparams)  # type: ignore[attr-defined]
+        sampled = HYPERPARAMS_SAMPLER[algo](
+            trial, getattr(self, "n_actions", 0), self.n_envs, {}
+        )  # type: ignore[attr-defined]
+        policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+        policy_kwargs.update(sampled.pop("policy_kwargs", {}))
+        kwargs.update(sampled, policy_kwargs=policy_kwargs)
+        # A buffer larger than the budget never fills: cap it (same training, less memory).
+        kwargs["buffer_size"] = int(min(kwargs.get("buffer_size", 1_000_000), n_timesteps))
+        callbacks = get_callback_list({"callback": self.specified_callbacks})  # type: ignore[attr-defined]
+        evaluator = self._trial_evaluator(callbacks)
+        callbacks = [c for c in callbacks if not isinstance(c, MultiTaskEvalCallback)]
+        n_evals = max(int(self.n_evaluations or 1), 1)  # type: ignore[attr-defined]
+        points = [max(round(n_timesteps * k / n_evals), 1) for k in range(1, n_evals + 1)]
+        evaluation = _TrialEvaluation(trial, evaluator, points)
+        try:
+            if algo == "moe":
+                self._objective_moe(trial, kwargs, evaluation, n_timesteps, n_evals)
+            else:
+                self._objective_model(kwargs, callbacks, evaluation, n_timesteps)
+        except (AssertionError, ValueError) as error:  # e.g. NaNs: prune, as rl_zoo3 does
+            print(f"Trial {trial.number} failed with {error!r}: pruned")
+            raise optuna.TrialPruned() from error
+        finally:
+            evaluator.close()
+        if evaluation.pruned:
+            raise optuna.TrialPruned()
+        return evaluation.value
+
+    def _objective_model(
+        self,
+        kwargs: dict[str, Any],
+        callbacks: list[BaseCallback],
+        evaluation: _TrialEvaluation,
+        n_timesteps: int,
+    ) -> None:
+        env = self.create_envs(self.n_envs, no_log=True)  # type: ignore[attr-defined]
+        model = ALGOS[self.algo](  # type: ignore[attr-defined]
+            env=env,
+            tensorboard_log=None,
+            seed=None,
+            verbose=self.verbose if self.verbose >= 2 else 0,  # type: ignore[attr-defined]
+            device=self.device,  # type: ignore[attr-defined]
+            **kwargs,
+        )
+        try:
+            model.learn(n_timesteps, callback=[*callbacks, _TrialCallback(evaluation)])
+            if not evaluation.pruned and evaluation.n_done < len(evaluation.points):
+                evaluation.evaluate(model, model.num_timesteps)
+        finally:
+            env.close()
+
+    def _objective_moe(
+        self,
+        trial: optuna.Trial,
+        kwargs: dict[str, Any],
+        evaluation: _TrialEvaluation,
+        n_timesteps: int,
+        n_evals: int,
+    ) -> None:
+        from reef_sb3.moe import resolve_algo, train_experts
+
+        env_kwargs = dict(self.env_kwargs or {})  # type: ignore[attr-defined]
+        if "tasks" not in env_kwargs:
+            raise _config_error(f"--algo moe needs env_kwargs.tasks for {self.env_name}")  # type: ignore[attr-defined]
+        tasks = env_kwargs.pop("tasks")
+        expert_algo = resolve_algo(kwargs.pop("expert_algo", "ddqn"))
+        kwargs.pop("chunk_steps", None)  # chunks are the evaluation points here
+        kwargs.setdefault("policy", "MlpPolicy")
+        last: list[Any] = []
+
+        def on_chunk(moe: Any, steps_per_policy: int) -> None:
+            last[:] = [moe]
+            if not evaluation.evaluate(moe, steps_per_policy):
+                raise optuna.TrialPruned()
+
+        try:
+            train_experts(
+                expert_algo,
+                self.env_name.gym_id,  # type: ignore[attr-defined]
+                tasks,
+                steps_per_expert=n_timesteps,
+                hyperparams=kwargs,
+                env_kwargs=env_kwargs,
+                chunk_steps=max(n_timesteps // n_evals, 1),
+                seed=int(self.seed) + 1000 * trial.number,  # type: ignore[attr-defined]
+                on_chunk=on_chunk,
+            )
+        finally:
+            for moe in last:
+                for expert in moe.experts:
+                    with contextlib.suppress(Exception):
+                        expert.get_env().close()
+
+    # -- the study ------------------------------------------------------------------------
+    def hyperparameters_optimization(self) -> None:
+        if self.algo not in HYPERPARAMS_SAMPLER:  # type: ignore[attr-defined]
+            raise _config_error(f"no search space for --algo {self.algo}")  # type: ignore[attr-defined]
+        self.tensorboard_log = None
+        try:
+            self._heartbeat = float(os.environ.get(HEARTBEAT_ENV, "10"))
+        except ValueError as error:
+            raise _config_error(f"{HEARTBEAT_ENV} must be a number of seconds") from error
+        self._thread_lock = threading.Lock()
+        self._stop = threading.Event()
+        study = self._open_study()
+        print(
+            f"Study {study.study_name!r} in {self._storage_url}: sampler {self.sampler}, "  # type: ignore[attr-defined]
+            f"pruner {self.pruner}, {self.n_timesteps} steps and {self.n_evaluations} "  # type: ignore[attr-defined]
+            f"evaluations per trial; {len(study.trials)} trials so far"
+        )
+
+        def on_term(signum: int, frame: Any) -> None:
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, on_term)
+        threads = [
+            threading.Thread(target=self._worker, args=(study,), daemon=True)
+            for _ in range(max(int(self.n_jobs), 1) - 1)  # type: ignore[attr-defined]
+        ]
+        try:
+            for thread in threads:
+                thread.start()
+            self._worker(study)
+        except KeyboardInterrupt:
+            self._stop.set()
+        finally:
+            self._stop.set()
+            for thread in threads:
+                thread.join()
+            signal.signal(signal.SIGTERM, previous)
+        self.write_tuning_report(study)
+
+    def write_tuning_report(self, study: optuna.Study) -> Path | None:
+        """Write the report files (module docstring); return ``best.yml``'s path."""
+        folder = Path(self.log_folder, self.algo, study.study_name)  # type: ignore[attr-defined]
+        folder.mkdir(parents=True, exist_ok=True)
+        trials = study.get_trials(deepcopy=False)
+        counts = {s.name.lower(): sum(t.state == s for t in trials) for s in TrialState}
+        print("Trials: " + ", ".join(f"{n} {k}" for k, n in counts.items() if n))
+        write_trials_csv(study, folder / "trials.csv")
+        if not counts["complete"]:
+            print("No complete trial yet: no best hyperparameters to write")
+            return None
+        best = study.best_trial
+        hyperparams = HYPERPARAMS_CONVERTER[self.algo](best.params)  # type: ignore[attr-defined]
+        base = getattr(self, "_tuning_base", {})
+        config = {self.env_name.gym_id: best_config(base, hyperparams)}  # type: ignore[attr-defined]
+        best_path = folder / "best.yml"
+        header = (
+            f"# Best trial {best.number} of study {study.study_name!r} ({self._storage_url}): "
+            f"train IQM {best.value:.4g}, test IQM {best.user_attrs.get('test_iqm', 'n/a')}\n"
+        )
+        best_path.write_text(header + yaml.safe_dump(config, sort_keys=False))
+        table = top_trials_markdown(study)
+        (folder / "top_trials.md").write_text(f"# Top trials of {study.study_name}\n\n{table}")
+        print(f"Best trial {best.number}: train IQM {best.value:.4g}")
+        print(table)
+        print(f"Best hyperparameters: {best_path} (reef-train --algo {self.algo} "  # type: ignore[attr-defined]
+              f"--env {self.env_name.gym_id} -conf {best_path})")  # type: ignore[attr-defined]
+        self._write_importances(study, folder)
+        if not self.no_optim_plots:  # type: ignore[attr-defined]
+            self._write_plots(study, folder)
+        return best_path
+
+    @staticmethod
+    def _write_importances(study: optuna.Study, folder: Path) -> None:
+        try:
+            importances = optuna.importance.get_param_importances(study)
+        except Exception as error:
+            print(f"Parameter importances skipped: {error}")
+            return
+        lines = ["| parameter | importance |", "|---|---|"]
+        lines += [f"| {k} | {v:.3f} |" for k, v in importances.items()]
+        (folder / "param_importances.md").write_text("\n".join(lines) + "\n")
+
+    @staticmethod
+    def _write_plots(study: optuna.Study, folder: Path) -> None:
+        history, importance = folder / "optimization_history.png", folder / "param_importances.png"
+        try:
+            import kaleido  # noqa: F401
+            import plotly  # noqa: F401
+            from optuna import visualization as vis
+
+            vis.plot_optimization_history(study).write_image(str(history))
+            vis.plot_param_importances(study).write_image(str(importance))
+            print(f"Plots: {history}, {importance}")
+            return
+        except ImportError:
+            pass
+        except Exception as error:
+            print(f"Plots skipped: {error}")
+            return
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+            from optuna.visualization import matplotlib as vis_mpl
+
+            vis_mpl.plot_optimization_history(study).figure.savefig(history)
+            vis_mpl.plot_param_importances(study).figure.savefig(importance)
+            plt.close("all")
+            print(f"Plots: {history}, {importance}")
+        except ImportError:
+            print("Plots skipped: neither plotly+kaleido nor matplotlib is installed")
+        except Exception as error:
+            print(f"Plots skipped: {error}")
+
+
+__all__ = [
+    "TuningMixin",
+    "best_config",
+    "convert_ddqn_params",
+    "merge_policy_kwargs",
+    "register_samplers",
+    "sample_ddqn_params",
+    "top_trials_markdown",
+]
