@@ -241,14 +241,14 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; valid: ['context']")
         task_name = None
-        if "context" in options:
-            self.set_context(options["context"])
+        if "context" in options:  # a context vector or a Task
+            context = options["context"]
+            task_name = getattr(context, "name", None)
+            self.set_context(getattr(context, "context", context))
         elif self._tasks is not None:
             task = self._tasks.sample(self.np_random)
             self.set_context(task.context)
             task_name = task.name
-        else:
-            self.set_context(self._context)
         self._task_name = task_name
         self.organisms.sample(self.np_random, self.start)
         self.vehicle.reset(self.start, self.start_heading)

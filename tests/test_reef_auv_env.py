@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3.envs import ReefAUVEnv
+from reef_sb3.tasks import task_set
 
 FORWARD, RIGHT, LEFT, BACKWARD, NO_OP = range(5)
 RED_ONLY = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -153,6 +154,10 @@ def test_reset_option_changes_the_context_and_the_current():
     assert env.vehicle.current == (0.0, 0.5, 0.0)
     env.reset()  # the context persists
     assert env.context[1] == np.float32(0.5)
+    task = task_set("reef_auv/test")[0]
+    _, info = env.reset(options={"context": task})
+    np.testing.assert_array_equal(env.context, task.context)
+    assert info["task"] == task.name
     env.close()
 
 
