@@ -105,6 +105,13 @@ class ReplayCheckpointCallback(CheckpointCallback):
             self.save_now()
         return True
 
+    def drop_buffers(self) -> None:
+        """Delete the replay buffers this callback wrote (once a newer one is saved)."""
+        for old in self._buffers:
+            if os.path.exists(old):
+                os.remove(old)
+        self._buffers = []
+
 
 @dataclass
 class MoERun:
@@ -215,8 +222,10 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                     )
                 if callback.best_model_save_path is None:
                     callback.best_model_save_path = self.save_path
-                if resuming and evaluator.results.n_evals:
-                    callback.best_mean_reward = float(max(evaluator.results.iqm("train")))
+                if resuming:  # keep the run's evaluation points: none at the resume step
+                    callback.eval_at_start = False
+                    if evaluator.results.n_evals:
+                        callback.best_mean_reward = float(max(evaluator.results.iqm("train")))
 
     def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
         if self.resume_dir is None:  # a resumed run keeps the config it was started with
@@ -306,6 +315,8 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
             print(f"Saved the mixture of experts to {path}")
         elif signum is None:
             super().save_trained_model(model)
+            if self.save_replay_buffer and self.checkpoint is not None:
+                self.checkpoint.drop_buffers()  # replay_buffer.pkl supersedes them
         else:
             assert self.checkpoint is not None
             self.checkpoint.model = model

@@ -1,0 +1,150 @@
+"""``reef-experiment run``: the grid method x seed, its folder, interruption and re-runs, Ray."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reef_sb3.evaluation import load_results
+from reef_sb3.experiments import make_plan, run_plan
+from reef_sb3.experiments.cli import _seeds
+
+ENV = "ReefGrid-Fixed-v0"
+TINY = ["--steps", "300", "--seeds", "2", "--eval-freq", "150", "--episodes", "1"]
+
+
+def cli(*args: str, wait: bool = True) -> subprocess.CompletedProcess | subprocess.Popen:
+    command = [sys.executable, "-m", "reef_sb3.experiment", *args, "--no-progress"]
+    if wait:
+        return subprocess.run(command, capture_output=True, text=True, timeout=300)
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def results_files(out: Path) -> dict[tuple[str, int], Path]:
+    found = {}
+    for path in sorted(out.glob("runs/**/results.npz")):
+        results = load_results(path)
+        key = (str(results.method), int(results.seed))
+        assert key not in found, f"two results files for {key}"
+        found[key] = path
+    return found
+
+
+@pytest.fixture(scope="module")
+def pool_grid(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("experiment") / "pool"
+    done = cli("run", "minigrid-fixed", *TINY, "--workers", "2", "--out", str(out))
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    return out
+
+
+def test_tiny_grid_writes_a_results_file_per_method_and_seed(pool_grid):
+    files = results_files(pool_grid)
+    assert set(files) == {("cddqn", 0), ("cddqn", 1), ("moe", 0), ("moe", 1)}
+    for (method, seed), path in files.items():
+        results = load_results(path)
+        assert results.returns.shape[1:] == (6, 1)  # 4 train + 2 test tasks, 1 episode
+        assert results.env_id == ENV and set(results.splits) == {"train", "test"}
+        if method == "cddqn":
+            assert results.timesteps.tolist() == [0, 150, 300]
+        else:  # one row per lock-step chunk; the MoE's chunk is the evaluation interval
+            assert len(results.timesteps) == 2 and results.timesteps[-1] == 300
+        root = pool_grid / "runs" / method / f"seed_{seed}"
+        state = json.loads((root / "done.json").read_text())
+        assert state["seed"] == seed and Path(state["results"]) == path
+    description = json.loads((pool_grid / "experiment.json").read_text())
+    assert description["name"] == "minigrid-fixed" and description["preset"] == "paper"
+    assert description["seeds"] == [0, 1] and description["methods"] == ["cddqn", "moe"]
+    assert description["configs"]["cddqn"]["n_timesteps"] == 300
+    assert description["configs"]["moe"]["chunk_steps"] == 150
+    # a different experiment or preset into the same folder is refused, and nothing is run
+    for other in (["minigrid-random", *TINY], ["minigrid-fixed", "--preset", "quick"]):
+        refused = cli("run", *other, "--out", str(pool_grid))
+        assert refused.returncode == 2 and "holds another experiment" in refused.stderr
+    assert json.loads((pool_grid / "experiment.json").read_text())["name"] == "minigrid-fixed"
+
+
+def test_sigterm_mid_grid_then_rerun_skips_finished_runs_and_resumes_the_rest(tmp_path):
+    out = tmp_path / "interrupted"
+    args = "run minigrid-fixed --steps 3000 --eval-freq 1000 --episodes 1 --seeds 2".split()
+    args += ["--methods", "cddqn", "--workers", "1", "--out", str(out)]
+    process = cli(*args, wait=False)
+    first, second = out / "runs/cddqn/seed_0", out / "runs/cddqn/seed_1"
+    deadline = time.time() + 180
+    while not list(second.glob("ddqn/*/rl_model_1000_steps.zip")) and time.time() < deadline:
+        assert process.poll() is None, process.stdout.read()[-3000:]
+        time.sleep(0.05)
+    process.send_signal(signal.SIGTERM)
+    log = process.communicate(timeout=120)[0]
+    assert process.returncode == 143, log[-3000:]
+    assert (first / "done.json").is_file() and not (second / "done.json").exists()
+    finished = {p: p.read_bytes() for p in first.rglob("*") if p.is_file()}
+
+    again = cli(*args)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-3000:]
+    assert "1 skipped, 1 done" in again.stdout
+    assert {p: p.read_bytes() for p in first.rglob("*") if p.is_file()} == finished
+    assert "Resuming" in (second / "train.log").read_text()
+    for path in results_files(out).values():
+        # every evaluation point is there, and only those: a resumed run keeps the grid
+        assert load_results(path).timesteps.tolist() == [0, 1000, 2000, 3000]
+
+    # a finished run whose done.json is lost is recognised by its final model, not retrained
+    (second / "done.json").unlink()
+    results = next(second.glob("ddqn/*/results.npz"))
+    before = results.read_bytes()
+    third = cli(*args)
+    assert third.returncode == 0 and (second / "done.json").is_file(), third.stderr[-3000:]
+    assert results.read_bytes() == before
+    assert json.loads((second / "done.json").read_text())["how"] == "final model found"
+
+
+def test_an_unfinished_run_without_checkpoint_is_moved_aside_and_redone(tmp_path):
+    plan = make_plan("minigrid-fixed", out=tmp_path, steps=300, seeds=[0], eval_freq=150,
+                     episodes=1, methods=["moe"])  # fmt: skip
+    partial = tmp_path / "runs/moe/seed_0/moe" / f"{ENV}_1"
+    partial.mkdir(parents=True)
+    (partial / "moe_150_steps.zip").write_text("partial")
+    outcome = run_plan(plan, progress=False)
+    assert outcome["complete"] and outcome["results"][0]["status"] == "done"
+    moved = tmp_path / "partial/moe/seed_0.1/moe" / f"{ENV}_1" / "moe_150_steps.zip"
+    assert moved.read_text() == "partial"
+    assert set(results_files(tmp_path)) == {("moe", 0)}  # the moved run is not under runs/
+
+
+def test_seed_and_budget_flags():
+    assert _seeds(["3"]) == 3 and _seeds(["0", "4"]) == [0, 4] and _seeds(["5,"]) == [5]
+    plan = make_plan("auv", "quick", seeds=[2, 1])
+    assert plan.seeds == [1, 2] and plan.env_id == "ReefAUV-v0"
+    assert plan.configs["cddqn"]["policy_kwargs"] == "dict(net_arch=[128, 128])"
+    assert plan.configs["moe"]["chunk_steps"] == plan.budget.eval_freq == 5000
+    paper = make_plan("minigrid-random")
+    assert paper.budget.steps == 5_000_000 and len(paper.seeds) == 10
+    callback = paper.configs["cddqn"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]
+    assert callback["n_eval_episodes"] == 25 and callback["eval_freq"] == 100_000
+
+
+def test_ray_backend_gives_the_same_results_as_the_process_pool(pool_grid, tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray (the optional 'ray' extra) is not installed")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        plan = make_plan("minigrid-fixed", out=tmp_path / "ray", steps=300, seeds=2,
+                         eval_freq=150, episodes=1)  # fmt: skip
+        outcome = run_plan(plan, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert outcome["complete"], outcome
+    pool, via_ray = results_files(pool_grid), results_files(tmp_path / "ray")
+    assert set(via_ray) == set(pool)
+    for key, path in pool.items():
+        a, b = load_results(path), load_results(via_ray[key])
+        np.testing.assert_array_equal(a.timesteps, b.timesteps)
+        np.testing.assert_array_equal(a.returns, b.returns)
+        np.testing.assert_array_equal(a.successes, b.successes)
