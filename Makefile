@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: install run rollout test bench clean
+.PHONY: install run rollout test bench figures clean
 
 install: $(STAMP)
 
@@ -24,6 +24,15 @@ run: install
 	$(PY) -m reef_sb3.train --algo moe --env ReefGrid-Fixed-v0 -conf zoo_configs/quick/moe.yml $(QUICK)
 	$(PY) -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
 	$(PY) -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
+
+# The README's figures: the quick fixed-grid experiment (about 7 minutes on 2 cores), its report
+# (5,000 bootstrap repetitions), copied to docs/figures/.
+EXPERIMENT := $(OUT)/minigrid-fixed-quick
+figures: install
+	$(PY) -m reef_sb3.experiment run minigrid-fixed --preset quick --out $(EXPERIMENT) --workers 2
+	$(PY) -m reef_sb3.experiment report $(EXPERIMENT) --reps 5000
+	mkdir -p docs/figures
+	cp $(EXPERIMENT)/report/*.png $(EXPERIMENT)/report/summary.md docs/figures/
 
 rollout: install
 	$(PY) -m reef_sb3.rollout --out $(OUT)/rollout
