@@ -151,6 +151,33 @@ def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
     assert rows_after[: len(rows_before)] == rows_before and rows_after[-1] == 4000
 
 
+def test_an_interrupted_mixture_of_experts_resumes_from_its_chunk_checkpoint(tmp_path):
+    config = write_config(tmp_path, "moe", n_timesteps=640)  # 4 chunks of 160 steps
+    process = reef_train(tmp_path, "--algo", "moe", "--env", ENV, "-conf", str(config), wait=False)
+    run = tmp_path / "logs" / "moe" / f"{ENV}_1"
+    deadline = time.time() + 240
+    while not (run / "rl_model_160_steps.zip").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGTERM, output[-3000:]
+    steps = yaml.safe_load((run / "interrupted.json").read_text())["num_timesteps"]
+    assert steps in (160, 320, 480) and not (run / f"{ENV}.zip").exists()
+    assert len(list((run / f"rl_model_replay_buffers_{steps}_steps").glob("expert_*.pkl"))) == 4
+
+    resumed = reef_train(tmp_path, "--resume", str(run))
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    moe = MixtureOfExperts.load(run / f"{ENV}.zip")
+    assert moe.steps_per_policy == 640 and moe.total_steps == 4 * 640
+    assert load_results(run / "results.npz").timesteps.tolist() == [160, 320, 480, 640]
+    assert (run / f"rl_model_{steps}_steps.zip").is_file()  # the checkpoint is kept
+    # The resumed process drops the buffers it wrote (the final model supersedes them) and
+    # leaves those from before the resume.
+    assert [p.name for p in run.glob("rl_model_replay_buffers_*")] == [
+        f"rl_model_replay_buffers_{steps}_steps"
+    ]
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -126,6 +126,7 @@ def train_experts(
     verbose: int = 0,
     dispatch: str = "nearest",
     cap_buffer_to_budget: bool = True,
+    resume_from: MixtureOfExperts | None = None,
 ) -> MixtureOfExperts:
     """Train one expert per task, in lock-step chunks, and return their mixture.
 
@@ -153,6 +154,9 @@ def train_experts(
     :param cap_buffer_to_budget: size each replay buffer as
         ``min(hyperparams.get("buffer_size", 1e6), steps_per_expert)`` (off-policy algos): an
         expert never stores more than its budget. False keeps ``buffer_size`` as given.
+    :param resume_from: continue these experts (e.g. a loaded checkpoint, replay buffers
+        loaded by the caller) from their ``steps_per_policy`` to ``steps_per_expert``; its
+        task list must equal ``tasks``. ``hyperparams`` are then not used to build models.
     :return: the mixture; ``moe.steps_per_policy`` and ``moe.total_steps`` give the budgets
         consumed, ``moe.experts[i].get_env()`` each expert's training env.
     :raises ValueError: a non-positive budget or chunk, ``env_kwargs`` with ``context`` or
@@ -178,11 +182,27 @@ def train_experts(
     if tensorboard_log is not None:
         kwargs["tensorboard_log"] = tensorboard_log
 
-    models: list[BaseAlgorithm] = []
-    for i, task in enumerate(task_list):
-        env = Monitor(ContextObservation(gym.make(env_id, context=task.context, **env_kwargs)))
-        models.append(algo_cls(policy, env, seed=seed + i, verbose=verbose, **kwargs))
-    moe = MixtureOfExperts(list(zip(task_list, models, strict=True)), dispatch=dispatch)
+    envs = [
+        Monitor(ContextObservation(gym.make(env_id, context=task.context, **env_kwargs)))
+        for task in task_list
+    ]
+    if resume_from is None:
+        models: list[BaseAlgorithm] = [
+            algo_cls(policy, env, seed=seed + i, verbose=verbose, **kwargs)
+            for i, env in enumerate(envs)
+        ]
+        moe = MixtureOfExperts(list(zip(task_list, models, strict=True)), dispatch=dispatch)
+        done = 0
+    else:
+        if list(resume_from.names) != [task.name for task in task_list]:
+            raise ValueError(
+                f"resume_from has experts {list(resume_from.names)}, the tasks are "
+                f"{[task.name for task in task_list]}"
+            )
+        moe, models = resume_from, list(resume_from.experts)
+        for model, env in zip(models, envs, strict=True):
+            model.set_env(env)
+        done = moe.steps_per_policy
 
     train_freq = getattr(models[0], "train_freq", None)
     if (
@@ -196,7 +216,7 @@ def train_experts(
             stacklevel=2,
         )
 
-    done = 0
+    fresh = done == 0
     while done < steps_per_expert:
         target = min(done + chunk_steps, steps_per_expert)
         for i, (name, model) in enumerate(zip(moe.names, models, strict=True)):
@@ -205,9 +225,10 @@ def train_experts(
                 model.learn(
                     remaining,
                     callback=_ScheduleOverBudget(steps_per_expert),
-                    reset_num_timesteps=done == 0,
+                    reset_num_timesteps=fresh,
                     tb_log_name=_log_name(i, name),
                 )
+        fresh = False
         done = target
         logger.info("MoE: %d experts at %d steps each", moe.n_experts, moe.steps_per_policy)
         if on_chunk is not None:

@@ -20,6 +20,7 @@ import inspect
 import json
 import os
 import re
+import shutil
 import signal
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,8 +39,6 @@ from reef_sb3.zoo.tuning import TuningMixin
 
 INTERRUPTED_FILE = "interrupted.json"
 """Written into the run folder when a signal stopped training (steps done, total, signal)."""
-MOE_KEYS = ("expert_algo", "chunk_steps")
-"""Config keys of ``--algo moe`` that are not expert hyperparameters."""
 
 
 class ConfigError(ValueError):
@@ -124,6 +123,7 @@ class MoERun:
     hyperparams: dict[str, Any]
     env_kwargs: dict[str, Any]
     chunk_steps: int
+    resume_path: str | None = None
     moe: MixtureOfExperts | None = None
     steps_per_policy: int = 0
     callbacks: list[BaseCallback] = field(default_factory=list)
@@ -164,6 +164,8 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         self.create_callbacks()
         self._save_config(saved_hyperparams)
         run = MoERun(expert_algo, tasks, hyperparams, env_kwargs, chunk_steps)
+        if self.continue_training:  # -i / --resume: a mixture checkpoint
+            run.resume_path = self.trained_agent
         run.callbacks = self.callbacks
         return run, saved_hyperparams
 
@@ -267,6 +269,10 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         self.stop_on_signal.signal_received = signum
 
     def _learn_moe(self, run: MoERun) -> None:
+        """Train the mixture in lock-step chunks; after each chunk evaluate it, save a
+        checkpoint (``rl_model_<steps>_steps.zip``, the mixture artefact, and the experts'
+        newest replay buffers in ``rl_model_replay_buffers_<steps>_steps/``), and stop there
+        if a signal came."""
         logger = None
         if self.tensorboard_log:
             logger = configure(
@@ -274,11 +280,22 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 ["tensorboard"],
             )
         evaluators = [c.evaluator for c in run.callbacks if isinstance(c, MultiTaskEvalCallback)]
+        resume_from, budget = None, self.n_timesteps
+        if run.resume_path is not None:
+            resume_from = MixtureOfExperts.load(run.resume_path)
+            buffers = _moe_buffer_folder(run.resume_path)
+            for i, expert in enumerate(resume_from.experts):
+                buffer = os.path.join(buffers, f"expert_{i:02d}.pkl")
+                if os.path.exists(buffer):
+                    expert.load_replay_buffer(buffer)
+            budget = resume_from.steps_per_policy + self.n_timesteps
+        written: list[str] = []
 
         def on_chunk(moe: MixtureOfExperts, steps_per_policy: int) -> None:
             run.moe, run.steps_per_policy = moe, steps_per_policy
             for evaluator in evaluators:
                 evaluator.evaluate(moe, steps_per_policy, logger=logger)
+            written.append(self._save_moe_checkpoint(moe, steps_per_policy, written))
             if self.stop_on_signal.signal_received is not None:
                 raise KeyboardInterrupt
 
@@ -288,7 +305,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 run.expert_algo,
                 self.env_name.gym_id,
                 run.tasks,
-                steps_per_expert=self.n_timesteps,
+                steps_per_expert=budget,
                 hyperparams=hyperparams,
                 env_kwargs=run.env_kwargs,
                 chunk_steps=run.chunk_steps,
@@ -296,13 +313,34 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 on_chunk=on_chunk,
                 tensorboard_log=self.tensorboard_log or None,
                 verbose=self.verbose,
+                resume_from=resume_from,
             )
             run.steps_per_policy = run.moe.steps_per_policy
+            for folder in written:  # the final model supersedes the checkpoints' buffers
+                shutil.rmtree(folder, ignore_errors=True)
         except KeyboardInterrupt:
             self.stop_on_signal.signal_received = self.stop_on_signal.signal_received or 2
         finally:
             if logger is not None:
                 logger.close()
+
+    def _save_moe_checkpoint(
+        self, moe: MixtureOfExperts, steps: int, previous: list[str]
+    ) -> str:
+        """Save the mixture and its experts' replay buffers; drop this run's older buffers.
+        Return the buffer folder."""
+        path = os.path.join(self.save_path, f"rl_model_{steps}_steps.zip")
+        moe.save(path, overwrite=False)
+        folder = _moe_buffer_folder(path)
+        os.makedirs(folder, exist_ok=True)
+        for i, expert in enumerate(moe.experts):
+            if getattr(expert, "replay_buffer", None) is not None:
+                expert.save_replay_buffer(os.path.join(folder, f"expert_{i:02d}.pkl"))
+        for old in previous:
+            shutil.rmtree(old, ignore_errors=True)
+        previous.clear()
+        print(f"Saved mixture checkpoint {path}")
+        return folder
 
     # -- saving ---------------------------------------------------------------------------
     def save_trained_model(self, model: Any) -> None:  # type: ignore[override]
@@ -310,9 +348,9 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         if isinstance(model, MoERun):
             if model.moe is None:
                 return
-            name = self.env_name if signum is None else f"moe_{model.steps_per_policy}_steps"
-            path = model.moe.save(os.path.join(self.save_path, f"{name}.zip"), overwrite=False)
-            print(f"Saved the mixture of experts to {path}")
+            if signum is None:  # else the chunk's checkpoint is the newest state
+                path = model.moe.save(os.path.join(self.save_path, f"{self.env_name}.zip"))
+                print(f"Saved the mixture of experts to {path}")
         elif signum is None:
             super().save_trained_model(model)
             if self.save_replay_buffer and self.checkpoint is not None:
@@ -322,8 +360,9 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
             self.checkpoint.model = model
             print(f"Saved checkpoint {self.checkpoint.save_now()}")
         if signum is not None:
+            steps = model.steps_per_policy if isinstance(model, MoERun) else model.num_timesteps
             state = {
-                "num_timesteps": int(getattr(model, "num_timesteps", 0)),
+                "num_timesteps": int(steps),
                 "total_timesteps": int(self.n_timesteps),
                 "signal": signal.Signals(signum).name,
             }
@@ -335,6 +374,11 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
     def interrupted(self) -> int | None:
         """The signal number that stopped training, or None."""
         return self.stop_on_signal.signal_received
+
+
+def _moe_buffer_folder(checkpoint: str) -> str:
+    """``rl_model_<k>_steps.zip`` -> ``rl_model_replay_buffers_<k>_steps/`` beside it."""
+    return re.sub(r"rl_model_(\d+)_steps\.zip$", r"rl_model_replay_buffers_\1_steps", checkpoint)
 
 
 def latest_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[str, int]:
