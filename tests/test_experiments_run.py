@@ -54,8 +54,9 @@ def test_tiny_grid_writes_a_results_file_per_method_and_seed(pool_grid):
         assert results.env_id == ENV and set(results.splits) == {"train", "test"}
         if method == "cddqn":
             assert results.timesteps.tolist() == [0, 150, 300]
-        else:  # one row per lock-step chunk; the MoE's chunk is the evaluation interval
-            assert len(results.timesteps) == 2 and results.timesteps[-1] == 300
+        else:  # the untrained mixture, then one row per lock-step chunk (= eval interval)
+            steps = results.timesteps.tolist()
+            assert len(steps) == 3 and steps[0] == 0 and steps[-1] == 300
         root = pool_grid / "runs" / method / f"seed_{seed}"
         state = json.loads((root / "done.json").read_text())
         assert state["seed"] == seed and Path(state["results"]) == path

@@ -100,7 +100,7 @@ def test_reef_train_creates_the_run_folder_tensorboard_and_a_loadable_model(tmp_
     else:
         moe = MixtureOfExperts.load(run / f"{ENV}.zip")
         assert moe.n_experts == 4 and moe.steps_per_policy == 320
-        assert results.timesteps.tolist() == [160, 320]  # one row per lock-step chunk
+        assert results.timesteps.tolist() == [0, 160, 320]  # untrained, then one per chunk
 
 
 def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
@@ -169,7 +169,7 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_chunk_checkpoint(tmp
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     moe = MixtureOfExperts.load(run / f"{ENV}.zip")
     assert moe.steps_per_policy == 640 and moe.total_steps == 4 * 640
-    assert load_results(run / "results.npz").timesteps.tolist() == [160, 320, 480, 640]
+    assert load_results(run / "results.npz").timesteps.tolist() == [0, 160, 320, 480, 640]
     assert (run / f"rl_model_{steps}_steps.zip").is_file()  # the checkpoint is kept
     # The resumed process drops the buffers it wrote (the final model supersedes them) and
     # leaves those from before the resume.

@@ -127,6 +127,7 @@ def train_experts(
     dispatch: str = "nearest",
     cap_buffer_to_budget: bool = True,
     resume_from: MixtureOfExperts | None = None,
+    eval_at_start: bool = False,
 ) -> MixtureOfExperts:
     """Train one expert per task, in lock-step chunks, and return their mixture.
 
@@ -157,6 +158,8 @@ def train_experts(
     :param resume_from: continue these experts (e.g. a loaded checkpoint, replay buffers
         loaded by the caller) from their ``steps_per_policy`` to ``steps_per_expert``; its
         task list must equal ``tasks``. ``hyperparams`` are then not used to build models.
+    :param eval_at_start: also call ``on_chunk(moe, 0)`` before training new experts (the
+        untrained mixture: the first point of a learning curve).
     :return: the mixture; ``moe.steps_per_policy`` and ``moe.total_steps`` give the budgets
         consumed, ``moe.experts[i].get_env()`` each expert's training env.
     :raises ValueError: a non-positive budget or chunk, ``env_kwargs`` with ``context`` or
@@ -217,6 +220,8 @@ def train_experts(
         )
 
     fresh = done == 0
+    if fresh and eval_at_start and on_chunk is not None:
+        on_chunk(moe, 0)
     while done < steps_per_expert:
         target = min(done + chunk_steps, steps_per_expert)
         for i, (name, model) in enumerate(zip(moe.names, models, strict=True)):

@@ -295,7 +295,8 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
             run.moe, run.steps_per_policy = moe, steps_per_policy
             for evaluator in evaluators:
                 evaluator.evaluate(moe, steps_per_policy, logger=logger)
-            written.append(self._save_moe_checkpoint(moe, steps_per_policy, written))
+            if steps_per_policy > 0:  # not the untrained mixture
+                written.append(self._save_moe_checkpoint(moe, steps_per_policy, written))
             if self.stop_on_signal.signal_received is not None:
                 raise KeyboardInterrupt
 
@@ -314,6 +315,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 tensorboard_log=self.tensorboard_log or None,
                 verbose=self.verbose,
                 resume_from=resume_from,
+                eval_at_start=bool(evaluators),
             )
             run.steps_per_policy = run.moe.steps_per_policy
             for folder in written:  # the final model supersedes the checkpoints' buffers
