@@ -1,8 +1,8 @@
 """Roll out a scripted policy on ``ReefAUV-v0`` and save a picture of the episode.
 
-``python -m reef_sb3.rollout --out runs/rollout`` (what ``make run`` does until the training
-commands exist) writes ``episode.png`` (the top-down view at the end), ``frames.png`` (a
-strip of views during the episode) and ``summary.json`` (return, length, organisms found).
+``python -m reef_sb3.rollout --out runs/rollout`` (``make rollout``) writes ``episode.png``
+(the top-down view at the end), ``frames.png`` (a strip of views during the episode) and
+``summary.json`` (return, length, organisms found).
 
 The scripted policy steers at the nearest organism of interest not yet found in the first
 area of interest, and brakes astern whenever it is more than ``--edge`` m from the start
