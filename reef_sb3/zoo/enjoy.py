@@ -72,6 +72,7 @@ from reef_sb3.evaluation import MultiTaskEvaluator, tag_name
 from reef_sb3.moe import MixtureOfExperts
 from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
 from reef_sb3.zoo.algos import ALGOS
+from reef_sb3.zoo.train import load_run_yaml
 
 __all__ = ["EnjoyError", "FrameRecorder", "build_parser", "main", "write_gif"]
 
@@ -201,11 +202,6 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------------------------
 # Run lookup and loading
 # --------------------------------------------------------------------------------------------
-def _load_yaml(path: str) -> dict[str, Any]:
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.load(fh, Loader=yaml.UnsafeLoader)  # rl_zoo3 writes Python objects
-    return dict(data or {})
-
 
 def _infer_env_name(run_dir: str) -> EnvironmentName:
     """The env of a run folder: its single ``<env>/args.yml``."""
@@ -215,7 +211,7 @@ def _infer_env_name(run_dir: str) -> EnvironmentName:
         raise EnjoyError(
             f"cannot tell the env of {run_dir}: found {len(found)} files {where}; pass --env"
         )
-    env = _load_yaml(found[0]).get("env") or Path(found[0]).parent.name
+    env = load_run_yaml(found[0]).get("env") or Path(found[0]).parent.name
     return EnvironmentName(str(env))
 
 
@@ -231,7 +227,7 @@ def find_run(args: argparse.Namespace) -> tuple[str, str, str, EnvironmentName]:
             raise EnjoyError(f"no run found: {run_dir} is not a folder")
         env_name = args.env if args.env is not None else _infer_env_name(run_dir)
         args_path = os.path.join(run_dir, env_name, "args.yml")
-        run_algo = _load_yaml(args_path).get("algo") if os.path.isfile(args_path) else None
+        run_algo = load_run_yaml(args_path).get("algo") if os.path.isfile(args_path) else None
         if args.algo is not None and run_algo is not None and args.algo != run_algo:
             raise EnjoyError(f"--algo {args.algo} but {args_path} says algo {run_algo}")
         algo = args.algo or run_algo
@@ -561,7 +557,7 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
     env_kwargs = dict(hyperparams.get("env_kwargs") or {})
     args_path = os.path.join(stats_path, "args.yml")
     if os.path.isfile(args_path):
-        saved_args = _load_yaml(args_path)
+        saved_args = load_run_yaml(args_path)
         if saved_args.get("env_kwargs") is not None:
             env_kwargs = dict(saved_args["env_kwargs"])
     env_kwargs.update(args.env_kwargs or {})

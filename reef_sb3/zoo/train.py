@@ -62,9 +62,11 @@ def with_defaults(argv: list[str]) -> list[str]:
     return argv
 
 
-def _load_yaml(path: str) -> Any:
-    with open(path) as f:
-        return yaml.load(f, Loader=yaml.UnsafeLoader)  # rl_zoo3 writes OrderedDicts
+def load_run_yaml(path: str) -> dict[str, Any]:
+    """A run's ``config.yml`` or ``args.yml`` as a dict (rl_zoo3 writes them with Python
+    objects such as OrderedDicts, so they need yaml's unsafe loader: load only your own)."""
+    with open(path, encoding="utf-8") as f:
+        return dict(yaml.load(f, Loader=yaml.UnsafeLoader) or {})
 
 
 def resume_argv(run_dir: str, extra: list[str]) -> list[str]:
@@ -74,11 +76,9 @@ def resume_argv(run_dir: str, extra: list[str]) -> list[str]:
     found = glob.glob(os.path.join(run_dir, "*", "args.yml"))
     if not found:
         raise ConfigError(f"{run_dir} is not a reef-train run folder (no */args.yml in it)")
-    args = _load_yaml(found[0])
-    config = _load_yaml(os.path.join(os.path.dirname(found[0]), "config.yml"))
-    total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(
-        dict(config)["n_timesteps"]
-    )
+    args = load_run_yaml(found[0])
+    config = load_run_yaml(os.path.join(os.path.dirname(found[0]), "config.yml"))
+    total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
     checkpoint, done = latest_checkpoint(run_dir)
     argv = [
         "--algo", args["algo"], "--env", args["env"], "--seed", str(args["seed"]),
@@ -143,4 +143,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     sys.exit(main())
 
-__all__ = ["main", "resume_argv", "with_defaults"]
+__all__ = ["load_run_yaml", "main", "resume_argv", "with_defaults"]
