@@ -11,8 +11,11 @@ from typing import Any
 
 _EXPORTS: dict[str, str] = {
     "ReefAUVEnv": "reef_sb3.envs.reef_auv",
+    "ReefAUVConfig": "reef_sb3.envs.reef_auv",
+    "ReefAUVVecEnv": "reef_sb3.envs.reef_auv_vec",
     "validate_auv_context": "reef_sb3.envs.reef_auv",
     "TorpedoAUV": "reef_sb3.envs.torpedo",
+    "TorpedoFleet": "reef_sb3.envs.torpedo",
     "TorpedoParams": "reef_sb3.envs.torpedo_params",
     "ReefGridEnv": "reef_sb3.envs.reef_grid",
 }

@@ -2,6 +2,11 @@
 
 The organisms are plain numpy data, never PyBullet bodies (as bodies they would make every
 physics step about 30x slower). Positions are in the world frame (x east, y north) [m].
+
+:class:`OrganismField` holds one episode's organisms (``ReefAUV-v0``); :class:`OrganismFields`
+holds N of them as (N, n) arrays (:class:`reef_sb3.envs.reef_auv_vec.ReefAUVVecEnv`). Both
+draw with :func:`draw_positions` and detect with the compiled kernel :func:`detect_into`, so a
+field of the batch and a single field behave identically for the same random generator.
 """
 
 from __future__ import annotations
@@ -9,12 +14,77 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 TYPE_NAMES: tuple[str, ...] = ("red", "blue", "green", "black")
 """Organism types, in the order of the context's organism mask c_o and of ``p``."""
 
 QUADRANT_NAMES: tuple[str, ...] = ("front_right", "front_left", "back_right", "back_left")
 """Body-frame quadrants of the detector: front is body x >= 0, left is body y > 0."""
+
+
+def draw_positions(
+    rng: np.random.Generator,
+    types: np.ndarray,
+    area_centres: np.ndarray,
+    area_radius: float,
+    origin: np.ndarray,
+) -> np.ndarray:
+    """Draw organisms uniformly from their type's disc (``origin`` + centre), world frame [m].
+
+    Uses ``rng`` in a fixed order: ``random(n)`` (radii), then ``uniform(0, 2 pi, n)``
+    (angles). :return: (n, 2) positions, in the order of ``types`` (n,).
+    """
+    n = len(types)
+    radius = area_radius * np.sqrt(rng.random(n))
+    angle = rng.uniform(0.0, 2.0 * np.pi, n)
+    centres = area_centres[types] + origin
+    return centres + np.stack([radius * np.cos(angle), radius * np.sin(angle)], 1)
+
+
+@njit(cache=True)
+def detect_into(
+    ox: np.ndarray,
+    oy: np.ndarray,
+    types: np.ndarray,
+    found: np.ndarray,
+    found_per_type: np.ndarray,
+    x: float,
+    y: float,
+    cos_h: float,
+    sin_h: float,
+    range_sq: float,
+    seen: np.ndarray,
+    new: np.ndarray,
+) -> None:
+    """The oracle detector at one vehicle pose; marks what it sees as found.
+
+    :param ox: ``ox, oy`` (n,): organism positions [m], same frame as ``x, y``.
+    :param types: (n,) organism types (int).
+    :param found: (n,) bool, updated in place.
+    :param found_per_type: (n_types,) int counts of found organisms, updated in place.
+    :param x: ``x, y``: vehicle position [m].
+    :param cos_h: ``cos_h, sin_h``: cosine and sine of the heading (counter-clockwise from x).
+    :param range_sq: ``d_max ** 2`` [m^2] (horizontal distance).
+    :param seen: (4 n_types,) output, zeroed first: organisms within ``d_max`` (``l``).
+    :param new: (4 n_types,) output, zeroed first: those seen for the first time (``n``);
+        both indexed ``type * 4 + quadrant`` (:data:`QUADRANT_NAMES`).
+    """
+    seen[:] = 0
+    new[:] = 0
+    for m in range(ox.shape[0]):
+        dx = ox[m] - x
+        dy = oy[m] - y
+        if dx * dx + dy * dy <= range_sq:
+            behind = 2 if (cos_h * dx + sin_h * dy) < 0.0 else 0  # body x < 0
+            left = 1 if (cos_h * dy - sin_h * dx) > 0.0 else 0  # body y > 0
+            kind = types[m]
+            b = kind * 4 + behind + left
+            seen[b] += 1
+            if not found[m]:
+                found[m] = True
+                found_per_type[kind] += 1
+                new[b] += 1
 
 
 class OrganismField:
@@ -39,21 +109,17 @@ class OrganismField:
         self.area_centres = np.asarray(area_centres, dtype=np.float64)
         self.area_radius = float(area_radius)
         self.detection_radius = float(detection_radius)
-        self._range_sq = self.detection_radius**2
+        self.range_sq = self.detection_radius**2
         n = int(self.counts.sum())
         self.found = np.zeros(n, dtype=bool)
         self.found_per_type = np.zeros(len(self.counts), dtype=np.int64)
         self.place(np.zeros((n, 2)))
-        self._remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
+        self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
 
     def sample(self, rng: np.random.Generator, origin: np.ndarray) -> None:
         """Draw every organism uniformly from its type's disc (``origin`` + centre), world
-        frame [m], and mark all as undetected."""
-        n = len(self.types)
-        radius = self.area_radius * np.sqrt(rng.random(n))
-        angle = rng.uniform(0.0, 2.0 * np.pi, n)
-        centres = self.area_centres[self.types] + origin
-        self.place(centres + np.stack([radius * np.cos(angle), radius * np.sin(angle)], 1))
+        frame [m] (:func:`draw_positions`), and mark all as undetected."""
+        self.place(draw_positions(rng, self.types, self.area_centres, self.area_radius, origin))
 
     def place(self, positions: np.ndarray) -> None:
         """Put the organisms at ``positions``, world frame, shape (n, 2) [m], in type order
@@ -64,8 +130,8 @@ class OrganismField:
                 f"positions must have shape ({len(self.types)}, 2), got {positions.shape}"
             )
         self.positions = positions
-        self._x = np.ascontiguousarray(positions[:, 0])
-        self._y = np.ascontiguousarray(positions[:, 1])
+        self.x = np.ascontiguousarray(positions[:, 0])
+        self.y = np.ascontiguousarray(positions[:, 1])
         self.reset_detections()
 
     def reset_detections(self) -> None:
@@ -76,7 +142,7 @@ class OrganismField:
     def remaining_fraction(self) -> np.ndarray:
         """``p``: fraction of each type still undetected, shape (4,), in [0, 1] (0 for a type
         with no organisms)."""
-        return (self.counts - self.found_per_type) / self._remaining_denominator
+        return (self.counts - self.found_per_type) / self.remaining_denominator
 
     def detect(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
         """Run the oracle detector at the vehicle's pose and mark what it sees as found.
@@ -87,23 +153,64 @@ class OrganismField:
             among them seen for the first time (``n``), indexed ``type * 4 + quadrant`` with
             the quadrants of :data:`QUADRANT_NAMES`.
         """
-        dx = self._x - position[0]
-        dy = self._y - position[1]
-        visible = np.flatnonzero(dx * dx + dy * dy <= self._range_sq)
         n_bins = 4 * len(self.counts)
-        if visible.size == 0:
-            empty = np.zeros(n_bins, dtype=np.int64)
-            return empty, empty.copy()
-        dx, dy = dx[visible], dy[visible]
-        cos_h, sin_h = np.cos(heading), np.sin(heading)
-        behind = (cos_h * dx + sin_h * dy) < 0.0  # body x < 0
-        left = (cos_h * dy - sin_h * dx) > 0.0  # body y > 0
-        types = self.types[visible]
-        bins = types * 4 + 2 * behind + left
-        new = ~self.found[visible]
-        self.found[visible] = True
-        self.found_per_type += np.bincount(types[new], minlength=len(self.counts))
-        return (
-            np.bincount(bins, minlength=n_bins),
-            np.bincount(bins[new], minlength=n_bins),
+        seen = np.zeros(n_bins, dtype=np.int64)
+        new = np.zeros(n_bins, dtype=np.int64)
+        detect_into(
+            self.x, self.y, self.types, self.found, self.found_per_type,
+            float(position[0]), float(position[1]), float(np.cos(heading)),
+            float(np.sin(heading)), self.range_sq, seen, new,
+        )  # fmt: skip
+        return seen, new
+
+
+class OrganismFields:
+    """The organisms of N episodes at once, for N vehicles: (N, n) arrays, positions relative
+    to each vehicle's start [m] (world axes).
+
+    Row ``i`` drawn with :meth:`sample` from a generator holds exactly what
+    :meth:`OrganismField.sample` draws from the same generator (with origin 0).
+
+    :param n_fields: N.
+    :param counts: number of organisms of each type, shape (4,) (the same for every field).
+    :param area_centres: (4, 2) centre of each type's area relative to the start [m].
+    :param area_radius: radius of each type's area [m].
+    :param detection_radius: the detector's range ``d_max`` [m].
+    """
+
+    def __init__(
+        self,
+        n_fields: int,
+        counts: Sequence[int],
+        area_centres: np.ndarray,
+        area_radius: float,
+        detection_radius: float,
+    ) -> None:
+        self.counts = np.asarray(counts, dtype=np.int64)
+        self.types = np.repeat(np.arange(len(self.counts)), self.counts)
+        self.area_centres = np.asarray(area_centres, dtype=np.float64)
+        self.area_radius = float(area_radius)
+        self.detection_radius = float(detection_radius)
+        self.range_sq = self.detection_radius**2
+        n = len(self.types)
+        self.x = np.zeros((n_fields, n))
+        self.y = np.zeros((n_fields, n))
+        self.found = np.zeros((n_fields, n), dtype=bool)
+        self.found_per_type = np.zeros((n_fields, len(self.counts)), dtype=np.int64)
+        self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
+        self._origin = np.zeros(2)
+
+    def sample(self, i: int, rng: np.random.Generator) -> None:
+        """Draw field ``i`` (:func:`draw_positions`, relative to the start) and mark all its
+        organisms as undetected."""
+        positions = draw_positions(
+            rng, self.types, self.area_centres, self.area_radius, self._origin
         )
+        self.x[i] = positions[:, 0]
+        self.y[i] = positions[:, 1]
+        self.found[i] = False
+        self.found_per_type[i] = 0
+
+    def positions(self, i: int) -> np.ndarray:
+        """(n, 2) organism positions of field ``i`` relative to its start [m]."""
+        return np.stack([self.x[i], self.y[i]], axis=1)

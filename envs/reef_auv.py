@@ -2,7 +2,9 @@
 
 Gymnasium API only; the vehicle physics is in :mod:`reef_sb3.envs.torpedo`, the organisms
 and the detector in :mod:`reef_sb3.envs.organisms`, the picture in
-:mod:`reef_sb3.envs.reef_render`.
+:mod:`reef_sb3.envs.reef_render`. The constants, their checks, the spaces and the compiled
+observation/reward kernels here are shared with the batched env
+:class:`reef_sb3.envs.reef_auv_vec.ReefAUVVecEnv`, so both follow the same rules.
 """
 
 from __future__ import annotations
@@ -11,16 +13,18 @@ import math
 import operator
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pybullet
 from gymnasium import spaces
+from numba import njit
 from pybullet_utils.bullet_client import BulletClient
 
-from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField
-from reef_sb3.envs.torpedo import TorpedoAUV
+from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField, detect_into
+from reef_sb3.envs.torpedo import TorpedoAUV, actuator_command
 from reef_sb3.envs.torpedo_params import TorpedoParams
 from reef_sb3.tasks import check_interest_mask, resolve_tasks, validate_context
 
@@ -42,6 +46,10 @@ OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
     ("n", 16),  # organisms detected for the first time this step, same layout
 )
 """Name and size of each observation block, in order (43 entries)."""
+OBSERVATION_DIM = 43
+
+FAILURE_REASONS: tuple[str, ...] = ("", "left_search_area")
+"""``info["failure_reason"]`` by failure code (0: none)."""
 
 
 def validate_auv_context(context: Any) -> np.ndarray:
@@ -55,6 +63,266 @@ def validate_auv_context(context: Any) -> np.ndarray:
         raise ValueError(f"context current {current.tolist()} exceeds +-{MAX_CURRENT} m/s")
     check_interest_mask(mask, TYPE_NAMES, "organism type")
     return c
+
+
+def initial_context(
+    context: Any,
+    current: Sequence[float] = (0.0, 0.0, 0.0),
+    organism_mask: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
+) -> np.ndarray:
+    """The validated (7,) context from ``context=`` or from ``current=`` and
+    ``organism_mask=`` (the two ways to give it; both at once raise ``ValueError``)."""
+    if context is None:
+        return validate_auv_context((*current, *organism_mask))
+    if tuple(current) != (0.0, 0.0, 0.0) or tuple(organism_mask) != (1.0, 1.0, 1.0, 1.0):
+        raise ValueError("give either context= or current=/organism_mask=, not both")
+    return validate_auv_context(context)
+
+
+def episode_task(
+    options: dict[str, Any] | None, tasks: Any, rng: np.random.Generator
+) -> tuple[Any, str | None]:
+    """The context of a new episode and its task name, as ``ReefAUV-v0``'s ``reset`` picks
+    them: ``options["context"]`` (a vector or a :class:`~reef_sb3.tasks.Task`), else a draw
+    from ``tasks`` (a sampler, or None) with ``rng``, else ``(None, None)`` (keep the context).
+
+    :raises ValueError: an option other than ``"context"``.
+    """
+    options = options or {}
+    unknown = sorted(set(options) - {"context"})
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; valid: ['context']")
+    if "context" in options:
+        context = options["context"]
+        return getattr(context, "context", context), getattr(context, "name", None)
+    if tasks is not None:
+        task = tasks.sample(rng)
+        return task.context, task.name
+    return None, None
+
+
+CONTEXT_SPACE = spaces.Box(
+    np.array([-MAX_CURRENT] * 3 + [0.0] * 4, dtype=np.float32),
+    np.array([MAX_CURRENT] * 3 + [1.0] * 4, dtype=np.float32),
+)
+"""Bounds of the (7,) context: current within +-``MAX_CURRENT`` m/s, mask in [0, 1]."""
+
+
+@dataclass(frozen=True, eq=False)
+class ReefAUVConfig:
+    """Every constant of ``ReefAUV-v0`` but the task and the rendering, checked on creation
+    (``ValueError`` naming the problem). :class:`ReefAUVEnv` and the batched
+    :class:`~reef_sb3.envs.reef_auv_vec.ReefAUVVecEnv` take these fields as keyword
+    arguments. Distances in m, angles in deg, frequencies in Hz.
+    """
+
+    organisms_per_type: int | Sequence[int] = 125
+    """Organisms of each type (one number or 4)."""
+    area_distance: float = 5.0
+    """Distance of each type's area centre from the start [m]."""
+    area_bearings_deg: Sequence[float] = (45.0, 135.0, 225.0, 315.0)
+    """Bearing of each type's area centre, counter-clockwise from world +x [deg] (4)."""
+    area_radius: float = 3.0
+    """Radius of each type's disc-shaped area [m]."""
+    detection_radius: float = 2.0
+    """Range ``d_max`` of the detector (horizontal distance) [m]."""
+    failure_distance: float = 10.0
+    """Distance from the start that ends the episode with ``reward_fail`` [m]."""
+    reward_success: float = 1000.0
+    """Reward for having detected every organism of interest."""
+    reward_fail: float = -1000.0
+    """Reward for leaving the search disc."""
+    reward_new: float = 1.0
+    """Reward for a newly detected organism of interest (shared out over the types)."""
+    step_penalty: float = 0.1
+    """Subtracted from every other step's reward."""
+    max_steps: int = 500
+    """Steps after which the episode is truncated."""
+    ctrl_freq: int = 2
+    """Control frequency [Hz] (one action per ``1 / ctrl_freq`` s)."""
+    pyb_freq: int = 20
+    """Physics frequency [Hz], a multiple of ``ctrl_freq``."""
+    thrust_fraction: float = 0.5
+    """Thrust of the forward, turn and (negated) backward actions, fraction of the maximum."""
+    fin_angle_deg: float = 45.0
+    """Rudder angle of the turn actions [deg]."""
+    altitude: float = 2.0
+    """Height of the CG above the seabed that depth keeping holds [m]."""
+    start_heading_deg: float = 0.0
+    """Heading at the start, counter-clockwise from world +x [deg]."""
+    vehicle: TorpedoParams | None = None
+    """Vehicle parameters (``None``: :class:`~reef_sb3.envs.torpedo_params.TorpedoParams()`)."""
+
+    counts: np.ndarray = field(init=False, repr=False)
+    """(4,) int64 organisms per type (derived)."""
+    area_centres: np.ndarray = field(init=False, repr=False)
+    """(4, 2) area centres relative to the start, world frame [m] (derived)."""
+    substeps: int = field(init=False, repr=False)
+    """Physics steps per control step (derived)."""
+    start_heading: float = field(init=False, repr=False)
+    """Start heading [rad] (derived)."""
+    vehicle_params: TorpedoParams = field(init=False, repr=False)
+    """The vehicle parameters in use (derived)."""
+    action_table: tuple[tuple[float, float], ...] = field(init=False, repr=False)
+    """(thrust fraction, rudder angle [deg]) of each action, by index (derived)."""
+    reward_params: np.ndarray = field(init=False, repr=False)
+    """(5,) float64 ``(reward_success, reward_fail, reward_new, step_penalty,
+    failure_distance)`` as the reward kernel reads them (derived)."""
+
+    def __post_init__(self) -> None:
+        if self.pyb_freq % self.ctrl_freq != 0 or self.pyb_freq <= 0 or self.ctrl_freq <= 0:
+            raise ValueError(
+                f"pyb_freq ({self.pyb_freq} Hz) must be a positive multiple of ctrl_freq "
+                f"({self.ctrl_freq} Hz)"
+            )
+        counts = np.broadcast_to(np.asarray(self.organisms_per_type, dtype=np.int64), (4,))
+        if np.any(counts < 0):
+            raise ValueError(f"organisms_per_type must be >= 0, got {self.organisms_per_type!r}")
+        if not (0.0 < self.detection_radius and 0.0 < self.failure_distance and self.max_steps > 0):
+            raise ValueError("detection_radius, failure_distance and max_steps must be > 0")
+        if len(self.area_bearings_deg) != 4:
+            raise ValueError("area_bearings_deg needs one bearing per type, 4 in all")
+        if self.vehicle is not None and not isinstance(self.vehicle, TorpedoParams):
+            raise TypeError(f"vehicle must be a TorpedoParams, got {type(self.vehicle).__name__}")
+        bearings = np.radians(np.asarray(self.area_bearings_deg, dtype=np.float64))
+        centres = self.area_distance * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
+        derived = {
+            "counts": counts.copy(),
+            "area_centres": centres,
+            "substeps": int(self.pyb_freq) // int(self.ctrl_freq),
+            "start_heading": math.radians(self.start_heading_deg),
+            "vehicle_params": self.vehicle or TorpedoParams(),
+            # (thrust fraction, rudder angle in deg) per action; positive rudder turns right.
+            "action_table": (
+                (float(self.thrust_fraction), 0.0),
+                (float(self.thrust_fraction), float(self.fin_angle_deg)),
+                (float(self.thrust_fraction), -float(self.fin_angle_deg)),
+                (-float(self.thrust_fraction), 0.0),
+                (0.0, 0.0),
+            ),
+            # read by the reward kernel, in the order of `_outcome`
+            "reward_params": np.array(
+                [
+                    self.reward_success,
+                    self.reward_fail,
+                    self.reward_new,
+                    self.step_penalty,
+                    self.failure_distance,
+                ],
+                dtype=np.float64,
+            ),
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any], owner: str) -> ReefAUVConfig:
+        """Build from keyword arguments; an unknown name raises a ``TypeError`` that lists the
+        valid ones (``owner`` names the caller in the message)."""
+        valid = [f.name for f in fields(cls) if f.init]
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise TypeError(f"{owner} got unknown argument(s) {unknown}; valid: {valid}")
+        return cls(**kwargs)
+
+    def observation_space(self) -> spaces.Box:
+        """The ``Box(43,)`` float32 observation space (:data:`OBSERVATION_LAYOUT`)."""
+        # x never gets further than one step (< 10 m) past the failure distance; speeds are
+        # bounded by the vehicle's (~2 m/s) plus the largest current.
+        x_max = self.failure_distance + 10.0
+        v_max = 2.0 * MAX_CURRENT
+        t_max = self.max_steps / self.ctrl_freq
+        n_max = np.repeat(self.counts, 4).astype(np.float32)
+        low = np.concatenate([[-x_max, -x_max, -1, -1, -v_max, -v_max, 0], np.zeros(4 + 32)])
+        high = np.concatenate([[x_max, x_max, 1, 1, v_max, v_max, t_max], np.ones(4), n_max, n_max])
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32))
+
+
+# ----------------------------------------------------------------------------------------
+# Observation and reward kernels (numba; shared with the batched env)
+# ----------------------------------------------------------------------------------------
+@njit(cache=True)
+def _observe(
+    x: float, y: float,
+    qx: float, qy: float, qz: float, qw: float,
+    vx: float, vy: float,
+    t: float,
+    ox: np.ndarray, oy: np.ndarray, types: np.ndarray, found: np.ndarray,
+    found_per_type: np.ndarray, counts: np.ndarray, denominator: np.ndarray,
+    mask: np.ndarray, range_sq: float, obs: np.ndarray,
+) -> tuple[int, int, float]:  # fmt: skip
+    """Write one vehicle's observation (43,) into ``obs`` and run the detector.
+
+    :param x: ``x, y``: position relative to the start [m] (world axes).
+    :param qx: ``qx, qy, qz, qw``: body-to-world quaternion.
+    :param vx: ``vx, vy``: horizontal velocity over ground, world frame [m/s].
+    :param t: time since reset [s].
+    :param ox: ``ox, oy, types, found, found_per_type``: the organisms (relative to the
+        start) as in :func:`~reef_sb3.envs.organisms.detect_into`; detections update them.
+    :param counts: ``counts, denominator``: (4,) organisms per type and ``max(counts, 1)``.
+    :param mask: (4,) bool, the types of interest.
+    :return: (found of interest before, after the detection, distance from the start [m] of
+        the float32 observation, as the termination test uses it).
+    """
+    before = 0
+    for k in range(4):
+        if mask[k]:
+            before += found_per_type[k]
+    heading = math.atan2(2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qy * qy + qz * qz))
+    cos_h = math.cos(heading)
+    sin_h = math.sin(heading)
+    obs[0] = x
+    obs[1] = y
+    obs[2] = cos_h
+    obs[3] = sin_h
+    obs[4] = vx
+    obs[5] = vy
+    obs[6] = t
+    detect_into(
+        ox, oy, types, found, found_per_type, x, y, cos_h, sin_h, range_sq,
+        obs[11:27], obs[27:43],
+    )  # fmt: skip
+    after = 0
+    for k in range(4):
+        obs[7 + k] = (counts[k] - found_per_type[k]) / denominator[k]
+        if mask[k]:
+            after += found_per_type[k]
+    return before, after, math.hypot(np.float64(obs[0]), np.float64(obs[1]))
+
+
+@njit(cache=True)
+def _outcome(
+    before: int, after: int, total: int, n_interest: int, distance: float, rp: np.ndarray
+) -> tuple[float, bool, int]:
+    """(reward, terminated, failure code) of a step; ``rp`` is
+    :attr:`ReefAUVConfig.reward_params`, failure codes index :data:`FAILURE_REASONS`."""
+    if after == total:  # p . c_o = 0
+        return rp[0], True, 0
+    if distance >= rp[4]:
+        return rp[1], True, 1
+    return (after - before) / n_interest * rp[2] - rp[3], False, 0
+
+
+@njit(cache=True)
+def observe_vehicle(
+    pos: tuple[float, float, float],
+    orn: tuple[float, float, float, float],
+    lin: tuple[float, float, float],
+    t: float,
+    ox: np.ndarray, oy: np.ndarray, types: np.ndarray, found: np.ndarray,
+    found_per_type: np.ndarray, counts: np.ndarray, denominator: np.ndarray,
+    mask: np.ndarray, range_sq: float, total: int, n_interest: int, rp: np.ndarray,
+    obs: np.ndarray,
+) -> tuple[float, bool, int, int, float]:  # fmt: skip
+    """:func:`_observe` and :func:`_outcome` of the single env (start at the world origin),
+    from PyBullet's tuples: (reward, terminated, failure code, found of interest, distance
+    from the start [m])."""
+    before, after, distance = _observe(
+        pos[0], pos[1], orn[0], orn[1], orn[2], orn[3], lin[0], lin[1], t,
+        ox, oy, types, found, found_per_type, counts, denominator, mask, range_sq, obs,
+    )  # fmt: skip
+    reward, terminated, failure = _outcome(before, after, total, n_interest, distance, rp)
+    return reward, terminated, failure, after, distance
 
 
 class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
@@ -99,7 +367,10 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
     ## Episode end
     Terminated on success or failure; truncated after ``max_steps`` (500) steps.
 
-    :param physics_client: ``None`` for a private PyBullet client (the default).
+    ## Arguments
+    ``context``, ``tasks``, ``current``, ``organism_mask`` (above), ``render_mode``
+    (``"rgb_array"`` or ``"human"``), ``render_size`` [px], and every field of
+    :class:`ReefAUVConfig` as a keyword (``max_steps=``, ``vehicle=TorpedoParams(...)``, ...).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
@@ -111,91 +382,34 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         tasks: Any = None,
         current: Sequence[float] = (0.0, 0.0, 0.0),
         organism_mask: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
-        organisms_per_type: int | Sequence[int] = 125,
-        area_distance: float = 5.0,
-        area_bearings_deg: Sequence[float] = (45.0, 135.0, 225.0, 315.0),
-        area_radius: float = 3.0,
-        detection_radius: float = 2.0,
-        failure_distance: float = 10.0,
-        reward_success: float = 1000.0,
-        reward_fail: float = -1000.0,
-        reward_new: float = 1.0,
-        step_penalty: float = 0.1,
-        max_steps: int = 500,
-        ctrl_freq: int = 2,
-        pyb_freq: int = 20,
-        thrust_fraction: float = 0.5,
-        fin_angle_deg: float = 45.0,
-        altitude: float = 2.0,
-        start_heading_deg: float = 0.0,
-        vehicle: TorpedoParams | None = None,
         render_mode: str | None = None,
         render_size: int = 512,
+        **config: Any,
     ) -> None:
-        if context is None:
-            context = (*current, *organism_mask)
-        elif tuple(current) != (0.0, 0.0, 0.0) or tuple(organism_mask) != (1.0, 1.0, 1.0, 1.0):
-            raise ValueError("give either context= or current=/organism_mask=, not both")
-        self._context = validate_auv_context(context)
-        if pyb_freq % ctrl_freq != 0 or pyb_freq <= 0 or ctrl_freq <= 0:
-            raise ValueError(
-                f"pyb_freq ({pyb_freq} Hz) must be a positive multiple of ctrl_freq "
-                f"({ctrl_freq} Hz)"
-            )
+        self._context = initial_context(context, current, organism_mask)
+        cfg = ReefAUVConfig.from_kwargs(config, "ReefAUVEnv")
+        self.config = cfg
+        """The env's constants (:class:`ReefAUVConfig`)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}"
             )
-        counts = np.broadcast_to(np.asarray(organisms_per_type, dtype=np.int64), (4,))
-        if np.any(counts < 0):
-            raise ValueError(f"organisms_per_type must be >= 0, got {organisms_per_type!r}")
-        if not (0.0 < detection_radius and 0.0 < failure_distance and max_steps > 0):
-            raise ValueError("detection_radius, failure_distance and max_steps must be > 0")
-        if len(area_bearings_deg) != 4:
-            raise ValueError("area_bearings_deg needs one bearing per type, 4 in all")
-
         self._tasks = resolve_tasks(tasks, context_dim=CONTEXT_DIM)
         self.render_mode = render_mode
         self.render_size = int(render_size)
-        self.ctrl_freq = int(ctrl_freq)
-        self.pyb_freq = int(pyb_freq)
-        self.substeps = self.pyb_freq // self.ctrl_freq
-        self.max_steps = int(max_steps)
-        self.failure_distance = float(failure_distance)
-        self.reward_success = float(reward_success)
-        self.reward_fail = float(reward_fail)
-        self.reward_new = float(reward_new)
-        self.step_penalty = float(step_penalty)
-        self.thrust_fraction = float(thrust_fraction)
-        self.fin_angle_deg = float(fin_angle_deg)
-        self.start_heading = math.radians(start_heading_deg)
+        self.ctrl_freq = int(cfg.ctrl_freq)
+        self.pyb_freq = int(cfg.pyb_freq)
+        self.substeps = cfg.substeps
+        self.max_steps = int(cfg.max_steps)
+        self.failure_distance = float(cfg.failure_distance)
+        self.start_heading = cfg.start_heading
         self.start = np.zeros(2)
-        bearings = np.radians(np.asarray(area_bearings_deg, dtype=np.float64))
-        centres = area_distance * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
-        self.organisms = OrganismField(counts, centres, area_radius, detection_radius)
-        # (thrust fraction, rudder angle in deg) per action; positive rudder turns right.
-        self._action_table = (
-            (self.thrust_fraction, 0.0),
-            (self.thrust_fraction, self.fin_angle_deg),
-            (self.thrust_fraction, -self.fin_angle_deg),
-            (-self.thrust_fraction, 0.0),
-            (0.0, 0.0),
+        self.organisms = OrganismField(
+            cfg.counts, cfg.area_centres, cfg.area_radius, cfg.detection_radius
         )
-
         self.action_space = spaces.Discrete(len(ACTIONS))
-        # x never gets further than one step (< 10 m) past the failure distance; speeds are
-        # bounded by the vehicle's (~2 m/s) plus the largest current.
-        x_max = self.failure_distance + 10.0
-        v_max = 2.0 * MAX_CURRENT
-        t_max = self.max_steps / self.ctrl_freq
-        n_max = np.repeat(counts, 4).astype(np.float32)
-        low = np.concatenate([[-x_max, -x_max, -1, -1, -v_max, -v_max, 0], np.zeros(4 + 32)])
-        high = np.concatenate([[x_max, x_max, 1, 1, v_max, v_max, t_max], np.ones(4), n_max, n_max])
-        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        self.context_space = spaces.Box(
-            np.array([-MAX_CURRENT] * 3 + [0.0] * 4, dtype=np.float32),
-            np.array([MAX_CURRENT] * 3 + [1.0] * 4, dtype=np.float32),
-        )
+        self.observation_space = cfg.observation_space()
+        self.context_space = CONTEXT_SPACE
 
         human = render_mode == "human"
         if human and not os.environ.get("DISPLAY"):
@@ -209,14 +423,20 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
             connection_mode=pybullet.GUI if human else pybullet.DIRECT
         )
         self.vehicle = TorpedoAUV(
-            self._client, vehicle or TorpedoParams(), self.pyb_freq, altitude, visual=human
+            self._client, cfg.vehicle_params, self.pyb_freq, cfg.altitude, visual=human
         )
+        # Actuator commands (shaft speed [rev/s], rudder angle [rad]) per action.
+        self._commands = [
+            np.array(actuator_command(self.vehicle.constants, *pair)) for pair in cfg.action_table
+        ]
         self._viewer = None
         self._track: list[tuple[float, float]] = []
         self._steps = 0
         self._task_name: str | None = None
+        self._found_of_interest = 0
+        self._distance = 0.0
         self.set_context(self._context)
-        self._obs = np.zeros(43, dtype=np.float32)
+        self._obs = np.zeros(OBSERVATION_DIM, dtype=np.float32)
 
     # --- context ---------------------------------------------------------------------------
     @property
@@ -228,34 +448,25 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         """Change the context; takes effect at once (normally call it between episodes)."""
         self._context = validate_auv_context(context)
         self.vehicle.set_current(tuple(float(x) for x in self._context[:3]))
-        self._interest = [k for k in range(4) if self._context[3 + k] > 0]
-        self._total_of_interest = int(sum(self.organisms.counts[k] for k in self._interest))
+        self._mask = self._context[3:] > 0
+        self._n_interest = int(self._mask.sum())
+        self._total_of_interest = int(self.organisms.counts[self._mask].sum())
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
-        unknown = sorted(set(options) - {"context"})
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; valid: ['context']")
-        task_name = None
-        if "context" in options:  # a context vector or a Task
-            context = options["context"]
-            task_name = getattr(context, "name", None)
-            self.set_context(getattr(context, "context", context))
-        elif self._tasks is not None:
-            task = self._tasks.sample(self.np_random)
-            self.set_context(task.context)
-            task_name = task.name
+        context, task_name = episode_task(options, self._tasks, self.np_random)
+        if context is not None:
+            self.set_context(context)
         self._task_name = task_name
         self.organisms.sample(self.np_random, self.start)
         self.vehicle.reset(self.start, self.start_heading)
         self._steps = 0
         self._track = []
-        obs = self._observe()
-        return obs, self._info(failure="")
+        self._observe()
+        return self._obs.copy(), self._info(0)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._client is None:
@@ -269,58 +480,38 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
                 f"invalid action {action!r}: ReefAUV-v0 takes an integer in "
                 f"[0, {len(ACTIONS)}) ({', '.join(ACTIONS)})"
             )
-        thrust, rudder = self._action_table[index]
-        self.vehicle.command(thrust, rudder)
+        self.vehicle.actuators[2:4] = self._commands[index]
         self.vehicle.advance(self.substeps)
         self._steps += 1
-        found_before = self._found_of_interest()
-        obs = self._observe()
-
-        found = self._found_of_interest()
-        failure = ""
-        if found == self._total_of_interest:  # p . c_o = 0
-            reward, terminated = self.reward_success, True
-        elif math.hypot(float(obs[0]), float(obs[1])) >= self.failure_distance:
-            reward, terminated, failure = self.reward_fail, True, "left_search_area"
-        else:
-            new = found - found_before  # n_type . c_o
-            reward = new / len(self._interest) * self.reward_new - self.step_penalty
-            terminated = False
+        reward, terminated, failure = self._observe()
         truncated = not terminated and self._steps >= self.max_steps
         if self.render_mode == "human":
             self.render()
-        return obs, float(reward), terminated, truncated, self._info(failure)
+        return self._obs.copy(), reward, terminated, truncated, self._info(failure)
 
-    def _found_of_interest(self) -> int:
-        found = self.organisms.found_per_type
-        return sum(int(found[k]) for k in self._interest)
-
-    def _observe(self) -> np.ndarray:
-        pos, heading, lin, _ = self.vehicle.state()
-        xy = np.array(pos[:2])
-        seen, new = self.organisms.detect(xy, heading)
-        obs = self._obs
-        obs[0:2] = xy - self.start
-        obs[2] = math.cos(heading)
-        obs[3] = math.sin(heading)
-        obs[4:6] = lin[:2]
-        obs[6] = self._steps / self.ctrl_freq
-        obs[7:11] = self.organisms.remaining_fraction()
-        obs[11:27] = seen
-        obs[27:43] = new
+    def _observe(self) -> tuple[float, bool, int]:
+        """Fill ``self._obs`` at the vehicle's state and run the detector; return the step's
+        (reward, terminated, failure code)."""
+        pos, orn, lin, _ = self.vehicle.raw_state()
+        f = self.organisms
+        reward, terminated, failure, self._found_of_interest, self._distance = observe_vehicle(
+            pos, orn, lin, self._steps / self.ctrl_freq,
+            f.x, f.y, f.types, f.found, f.found_per_type, f.counts, f.remaining_denominator,
+            self._mask, f.range_sq, self._total_of_interest, self._n_interest,
+            self.config.reward_params, self._obs,
+        )  # fmt: skip
         if self.render_mode is not None:
             self._track.append((float(pos[0]), float(pos[1])))
-        return obs.copy()
+        return reward, terminated, failure
 
-    def _info(self, failure: str) -> dict[str, Any]:
-        found = self.organisms.found_per_type.tolist()
-        found_of_interest = sum(found[k] for k in self._interest)
+    def _info(self, failure: int) -> dict[str, Any]:
+        found_of_interest = self._found_of_interest
         info: dict[str, Any] = {
-            "found": dict(zip(TYPE_NAMES, found, strict=True)),
+            "found": dict(zip(TYPE_NAMES, self.organisms.found_per_type.tolist(), strict=True)),
             "found_of_interest": found_of_interest,
             "is_success": found_of_interest == self._total_of_interest,
-            "failure_reason": failure,
-            "distance_from_start": math.hypot(float(self._obs[0]), float(self._obs[1])),
+            "failure_reason": FAILURE_REASONS[failure],
+            "distance_from_start": self._distance,
         }
         if self._task_name is not None:
             info["task"] = self._task_name
@@ -358,9 +549,15 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
 __all__ = [
     "ACTIONS",
     "CONTEXT_DIM",
+    "CONTEXT_SPACE",
+    "FAILURE_REASONS",
+    "OBSERVATION_DIM",
     "OBSERVATION_LAYOUT",
     "QUADRANT_NAMES",
     "TYPE_NAMES",
+    "ReefAUVConfig",
     "ReefAUVEnv",
+    "episode_task",
+    "initial_context",
     "validate_auv_context",
 ]

@@ -1,6 +1,9 @@
 """The torpedo AUV as one PyBullet rigid body, with Fossen-style hydrodynamics.
 
-This module holds the physics only; the Gymnasium API lives in :mod:`reef_sb3.envs.reef_auv`.
+This module holds the physics only; the Gymnasium API lives in :mod:`reef_sb3.envs.reef_auv`
+(one vehicle, :class:`TorpedoAUV`) and :mod:`reef_sb3.envs.reef_auv_vec` (N vehicles in one
+PyBullet world, :class:`TorpedoFleet`). Both apply the loads of one compiled (numba) kernel,
+:func:`_loads`, so a vehicle of the fleet and a single vehicle follow the same arithmetic.
 
 Frames: the *world* frame has x east, y north, z up (the seabed is the plane z = 0); the
 *body* frame has x forward along the hull, y to port (left), z up. The body's origin in
@@ -27,8 +30,12 @@ loads.
 from __future__ import annotations
 
 import math
+from array import array
+from collections.abc import Sequence
 
+import numpy as np
 import pybullet
+from numba import njit
 from pybullet_utils.bullet_client import BulletClient
 
 from reef_sb3.envs.torpedo_params import TorpedoParams
@@ -36,276 +43,143 @@ from reef_sb3.envs.torpedo_params import TorpedoParams
 _WORLD = pybullet.WORLD_FRAME
 _GRAVITY = 9.81  # [m/s^2]
 
+# Layout of the float64 constants vector built by `vehicle_constants` (read by the kernels).
+_K_SCALE = 0  # 6 entries: m / (m + m_a) per body-frame component (x, y, z, roll, pitch, yaw)
+_K_DAMP = 6  # 6 entries: linear damping, same order
+_K_DM = 12  # m_a,y - m_a,x (= m_a,z - m_a,x) [kg]
+_K_SURGE = 13  # 1/2 rho C_D0 S [kg/m]
+_K_CROSS = 14  # 1/2 rho C_Dc D [kg/m^2]
+_K_HALF = 15  # half the hull length [m]
+_K_FIN = 16  # 1/2 rho A_fin [kg/m]
+_K_FIN_SLOPE = 17  # linear lift slope of the rudder [1/rad]
+_K_FIN_CROSS = 18  # non-linear lift term of the rudder [1/rad^2]
+_K_FIN_X = 19  # body x of the rudder [m]
+_K_FIN_ALPHA = 20  # fin servo lag per physics step, 1 - exp(-dt / T_delta)
+_K_PROP_ALPHA = 21  # shaft lag per physics step, 1 - exp(-dt / T_n)
+_K_THRUST = 22  # rho D^4 (1 - t) [kg/m]
+_K_WAKE = 23  # 1 - w
+_K_PROP_D = 24  # propeller diameter [m]
+_K_KT0 = 25  # K_T at J = 0
+_K_KT_SLOPE = 26  # -dK_T/dJ
+_K_REVERSE = 27  # reverse thrust factor
+_K_H = 28  # CG below CB [m]
+_K_WEIGHT = 29  # m g = buoyancy [N]
+_K_KP = 30  # depth-keeping stiffness [N/m]
+_K_KD = 31  # depth-keeping damping [N s/m]
+_K_ALTITUDE = 32  # depth-keeping set point, world z of the CG [m]
+_K_DEPTH_MAX = 33  # saturation of the depth-keeping force [N]
+_K_N_MAX = 34  # largest shaft speed [rev/s]
+_K_FIN_MAX = 35  # fin swing limit [rad]
+_N_CONSTANTS = 36
 
-class TorpedoAUV:
-    """A torpedo AUV in a PyBullet world, stepped at ``pyb_freq`` with explicit loads.
+ACTUATOR_FIELDS: tuple[str, ...] = (
+    "shaft_speed",  # propeller speed [rev/s], signed
+    "rudder_angle",  # [rad], positive pushes the stern to port: turns right
+    "shaft_command",  # commanded shaft speed [rev/s]
+    "rudder_command",  # commanded rudder angle [rad]
+    "current_x",  # water velocity, world frame [m/s]
+    "current_y",
+    "current_z",
+)
+"""Layout of a vehicle's actuator/current state vector (float64, 7), as the kernels read it."""
 
-    :param client: the PyBullet client that owns the body (the env owns the client).
+STATE_FIELDS: tuple[str, ...] = (
+    *("x", "y", "z"),  # CG position, world frame [m]
+    *("qx", "qy", "qz", "qw"),  # body-to-world quaternion
+    *("vx", "vy", "vz"),  # CG velocity over ground, world frame [m/s]
+    *("wx", "wy", "wz"),  # angular velocity, world frame [rad/s]
+)
+"""Layout of a vehicle's rigid-body state row (float64, 13), as PyBullet reports it."""
+
+
+def vehicle_constants(params: TorpedoParams, pyb_freq: float, altitude: float) -> np.ndarray:
+    """The parameters as the float64 vector the load kernels read (layout: the ``_K_*``
+    indices of this module).
+
     :param params: vehicle parameters, SI units.
-    :param pyb_freq: physics frequency [Hz].
+    :param pyb_freq: physics frequency [Hz] (sets the actuator lags per step).
     :param altitude: depth-keeping set point, height of the CG above the seabed [m].
+    :raises ValueError: sway and heave added mass differ (the Coriolis terms assume equal).
     """
-
-    def __init__(
-        self,
-        client: BulletClient,
-        params: TorpedoParams,
-        pyb_freq: float,
-        altitude: float,
-        visual: bool = False,
-    ) -> None:
-        self.client = client
-        self.params = params
-        self.dt = 1.0 / pyb_freq
-        self.altitude = float(altitude)
-        self._cid = client._client
-        client.setGravity(0.0, 0.0, 0.0)
-        client.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=0)
-        visual_shape = -1
-        if visual:
-            visual_shape = client.createVisualShape(
-                pybullet.GEOM_CAPSULE,
-                radius=params.diameter / 2,
-                length=params.length - params.diameter,
-                rgbaColor=(1.0, 0.85, 0.1, 1.0),
-                visualFramePosition=(0.0, 0.0, params.cg_below_cb),
-                visualFrameOrientation=pybullet.getQuaternionFromEuler((0.0, math.pi / 2, 0.0)),
-            )
-        self.body = client.createMultiBody(
-            baseMass=params.mass,
-            baseCollisionShapeIndex=-1,
-            baseVisualShapeIndex=visual_shape,
-            basePosition=(0.0, 0.0, self.altitude),
-        )
-        client.changeDynamics(
-            self.body,
-            -1,
-            linearDamping=0.0,
-            angularDamping=0.0,
-            localInertiaDiagonal=params.inertia,
-            activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
-        )
-        self._precompute()
-        self.thrust_command = 0.0
-        self.rudder_command = 0.0
-        self.current = (0.0, 0.0, 0.0)
-        self.reset((0.0, 0.0), 0.0)
-
-    def _precompute(self) -> None:
-        """Turn the parameters into the plain-float constants of the substep."""
-        p = self.params
-        m = p.mass
-        ix, iy, iz = p.inertia
-        ma = p.added_mass
-        self._scale = (
-            m / (m + ma[0]), m / (m + ma[1]), m / (m + ma[2]),
-            ix / (ix + ma[3]), iy / (iy + ma[4]), iz / (iz + ma[5]),
-        )  # fmt: skip
-        if abs(ma[1] - ma[2]) > 1e-9:
-            raise ValueError("the torpedo model needs equal sway and heave added mass")
-        self._added_mass_difference = ma[1] - ma[0]
-        self._lin_damp = p.linear_damping
-        self._k_surge = 0.5 * p.rho * p.hull_drag_area
-        self._k_cross = 0.5 * p.rho * p.cross_flow_cd * p.diameter
-        self._half_len = 0.5 * p.length
-        self._k_fin = 0.5 * p.rho * p.fin_area
-        self._fin_max = math.radians(p.fin_max_angle_deg)
-        self._fin_alpha = 1.0 - math.exp(-self.dt / p.fin_time_constant)
-        self._prop_alpha = 1.0 - math.exp(-self.dt / p.prop_time_constant)
-        self._n_max = p.prop_max_rpm / 60.0
-        self._k_thrust = p.rho * p.prop_diameter**4 * (1.0 - p.thrust_deduction)
-        self._weight = m * _GRAVITY  # = buoyancy: neutrally buoyant
-        m_heave = m + ma[2]
-        wn = p.depth_natural_freq
-        self._kp_depth = m_heave * wn * wn
-        self._kd_depth = 2.0 * m_heave * wn
-
-    # ------------------------------------------------------------------------------------
-    def reset(self, position_xy: tuple[float, float], heading: float) -> None:
-        """Place the vehicle at rest, level, at ``position_xy`` (world, m) and ``heading``
-        (rad, counter-clockwise from world +x), with actuators at rest."""
-        self.client.resetBasePositionAndOrientation(
-            self.body,
-            (float(position_xy[0]), float(position_xy[1]), self.altitude),
-            pybullet.getQuaternionFromEuler((0.0, 0.0, float(heading))),
-        )
-        self.client.resetBaseVelocity(self.body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self.shaft_speed = 0.0  # propeller speed [rev/s], signed
-        self.rudder_angle = 0.0  # [rad], positive pushes the stern to port: turns right
-
-    def command(self, thrust_fraction: float, rudder_deg: float) -> None:
-        """Set actuator commands held until the next call.
-
-        :param thrust_fraction: in [-1, 1], fraction of the maximum thrust (negative astern).
-            Thrust goes with the square of the shaft speed, so the shaft is commanded to
-            ``sign(f) * sqrt(|f|) * n_max``.
-        :param rudder_deg: vertical-fin angle [deg]; positive turns the vehicle right
-            (clockwise seen from above). Clipped to the fins' swing limit.
-        """
-        f = max(-1.0, min(1.0, float(thrust_fraction)))
-        self.thrust_command = math.copysign(math.sqrt(abs(f)) * self._n_max, f)
-        rudder = math.radians(float(rudder_deg))
-        self.rudder_command = max(-self._fin_max, min(self._fin_max, rudder))
-
-    def set_current(self, current: tuple[float, float, float]) -> None:
-        """Set the water velocity, world frame [m/s], constant until changed."""
-        self.current = (float(current[0]), float(current[1]), float(current[2]))
-
-    def advance(self, n_steps: int) -> None:
-        """Run ``n_steps`` physics steps of ``dt`` seconds with the current commands."""
-        body, cid = self.body, self._cid
-        get_pose = pybullet.getBasePositionAndOrientation
-        get_velocity = pybullet.getBaseVelocity
-        apply_force = pybullet.applyExternalForce
-        apply_torque = pybullet.applyExternalTorque
-        step = pybullet.stepSimulation
-        for _ in range(n_steps):
-            self.shaft_speed += self._prop_alpha * (self.thrust_command - self.shaft_speed)
-            self.rudder_angle += self._fin_alpha * (self.rudder_command - self.rudder_angle)
-            pos, orn = get_pose(body, cid)
-            lin, ang = get_velocity(body, cid)
-            force, torque = self._loads(pos[2], orn, lin, ang)
-            apply_force(body, -1, force, pos, _WORLD, cid)
-            apply_torque(body, -1, torque, _WORLD, cid)
-            step(cid)
-
-    # ------------------------------------------------------------------------------------
-    def _loads(
-        self,
-        z: float,
-        orn: tuple[float, float, float, float],
-        lin: tuple[float, float, float],
-        ang: tuple[float, float, float],
-    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """Total force and torque on the CG, world frame [N, N m].
-
-        :param z: world height of the CG [m].
-        :param orn: body-to-world quaternion (x, y, z, w).
-        :param lin: CG velocity over ground, world frame [m/s].
-        :param ang: angular velocity, world frame [rad/s].
-        """
-        qx, qy, qz, qw = orn
-        # Body-to-world rotation matrix R (columns: body axes in world coordinates).
-        r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-        r01 = 2.0 * (qx * qy - qz * qw)
-        r02 = 2.0 * (qx * qz + qy * qw)
-        r10 = 2.0 * (qx * qy + qz * qw)
-        r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-        r12 = 2.0 * (qy * qz - qx * qw)
-        r20 = 2.0 * (qx * qz - qy * qw)
-        r21 = 2.0 * (qy * qz + qx * qw)
-        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        # Velocity relative to the water and angular velocity, body frame: R^T (.).
-        cx, cy, cz = self.current
-        wx, wy, wz = lin[0] - cx, lin[1] - cy, lin[2] - cz
-        u = r00 * wx + r10 * wy + r20 * wz
-        v = r01 * wx + r11 * wy + r21 * wz
-        w = r02 * wx + r12 * wy + r22 * wz
-        p = r00 * ang[0] + r10 * ang[1] + r20 * ang[2]
-        q = r01 * ang[0] + r11 * ang[1] + r21 * ang[2]
-        r = r02 * ang[0] + r12 * ang[1] + r22 * ang[2]
-        speed = math.sqrt(u * u + v * v + w * w)
-
-        # Hull damping about the CB: linear (surge, sway, yaw fade as exp(-3 U_r), as in
-        # Fossen, where drag and lift dominate at speed) ...
-        d = self._lin_damp
-        fade = math.exp(-3.0 * speed)
-        fx = -d[0] * fade * u - self._k_surge * abs(u) * u
-        fy = -d[1] * fade * v
-        fz = -d[2] * w
-        mx = -d[3] * p
-        my = -d[4] * q
-        mz = -d[5] * fade * r
-        # ... and cross-flow drag integrated along the hull (local velocities v + x r, w - x q).
-        s0, s1 = _cross_flow(v, r, self._half_len)
-        fy -= self._k_cross * s0
-        mz -= self._k_cross * s1
-        s0, s1 = _cross_flow(w, -q, self._half_len)
-        fz -= self._k_cross * s0
-        my += self._k_cross * s1
-
-        # Rudder (vertical fins) at x_f, in the surge flow as in Fossen: side force
-        # -q_f C_L(delta) along body y (positive delta pushes the stern to port, turning right),
-        # drag q_f C_L(delta) |delta| along -x, q_f = 1/2 rho A u|u| (reversed astern). The
-        # stern planes stay at 0 deg, so they add no load; fin damping is in the hull terms.
-        side, drag = self._rudder(u)
-        fy += side
-        fx -= drag
-        mz += self.params.fin_x * side
-
-        # Propeller thrust along body x, K_T linear in the advance ratio J.
-        n = self.shaft_speed
-        if n != 0.0:
-            p_ = self.params
-            advance = (1.0 - p_.wake_fraction) * u * (1.0 if n > 0.0 else -1.0)
-            j = max(0.0, advance / (abs(n) * p_.prop_diameter))
-            kt = max(0.0, p_.prop_kt0 - p_.prop_kt_slope * j)
-            thrust = self._k_thrust * kt * n * abs(n)
-            fx += thrust if n > 0.0 else p_.reverse_thrust_factor * thrust
-
-        # Move the hydrodynamic loads from the CB (at +h on body z) to the CG: M += r_cb x F.
-        h = self.params.cg_below_cb
-        mx -= h * fy
-        my += h * fx
-        # Restoring moment of the buoyancy at the CB (the weight acts at the CG): r_cb x B.
-        mx -= h * self._weight * r21
-        my += h * self._weight * r20
-        # Depth keeping: a PD heave force towards the set altitude, world z, at the CG.
-        fz_world = -self._kp_depth * (z - self.altitude) - self._kd_depth * lin[2]
-        fz_world = max(-self.params.depth_max_force, min(self.params.depth_max_force, fz_world))
-        fx += r20 * fz_world
-        fy += r21 * fz_world
-        fz += r22 * fz_world
-
-        # Added mass. PyBullet integrates m (dv/dt + w x v) = F; the vehicle obeys
-        # M_t dv_r/dt + w x (M_t v_r) = F (Fossen's C_A without the Munk moment, which he
-        # zeroes). Adding M_t (w x v_r) - w x (M_t v_r) and scaling by m / M_t gives that.
-        dm = self._added_mass_difference  # m_a,y - m_a,x (= m_a,z - m_a,x)
-        fx += dm * (r * v - q * w)
-        fy += dm * r * u
-        fz -= dm * q * u
-        k = self._scale
-        fx, fy, fz = fx * k[0], fy * k[1], fz * k[2]
-        mx, my, mz = mx * k[3], my * k[4], mz * k[5]
-        force = (
-            r00 * fx + r01 * fy + r02 * fz,
-            r10 * fx + r11 * fy + r12 * fz,
-            r20 * fx + r21 * fy + r22 * fz,
-        )
-        torque = (
-            r00 * mx + r01 * my + r02 * mz,
-            r10 * mx + r11 * my + r12 * mz,
-            r20 * mx + r21 * my + r22 * mz,
-        )
-        return force, torque
-
-    def _rudder(self, u: float) -> tuple[float, float]:
-        """Side force (body y) and drag (along body -x, signed with ``u``) of the rudder [N]
-        at surge velocity ``u`` relative to the water [m/s].
-
-        Lift of a low-aspect-ratio fin, ``C_L = a*delta + c*delta*|delta|``, which holds over
-        the fins' 45 deg swing where Fossen's linear ``a*delta`` holds to about 15 deg.
-        """
-        delta = self.rudder_angle
-        if delta == 0.0:
-            return 0.0, 0.0
-        p = self.params
-        cl = p.fin_lift_slope * delta + p.fin_cross_flow * delta * abs(delta)
-        q = self._k_fin * u * abs(u)
-        return q * cl, q * cl * delta
-
-    # ------------------------------------------------------------------------------------
-    def state(self) -> tuple[tuple[float, ...], float, tuple[float, ...], tuple[float, ...]]:
-        """Return (CG position world [m], heading [rad], velocity over ground world [m/s],
-        angular velocity world [rad/s]). Heading is the angle of body x in the world xy
-        plane, counter-clockwise from east."""
-        pos, orn = pybullet.getBasePositionAndOrientation(self.body, self._cid)
-        lin, ang = pybullet.getBaseVelocity(self.body, self._cid)
-        qx, qy, qz, qw = orn
-        heading = math.atan2(2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qy * qy + qz * qz))
-        return pos, heading, lin, ang
+    p = params
+    m = p.mass
+    ix, iy, iz = p.inertia
+    ma = p.added_mass
+    if abs(ma[1] - ma[2]) > 1e-9:
+        raise ValueError("the torpedo model needs equal sway and heave added mass")
+    dt = 1.0 / pyb_freq
+    m_heave = m + ma[2]
+    wn = p.depth_natural_freq
+    k = np.zeros(_N_CONSTANTS)
+    k[_K_SCALE : _K_SCALE + 6] = (
+        m / (m + ma[0]), m / (m + ma[1]), m / (m + ma[2]),
+        ix / (ix + ma[3]), iy / (iy + ma[4]), iz / (iz + ma[5]),
+    )  # fmt: skip
+    k[_K_DAMP : _K_DAMP + 6] = p.linear_damping
+    k[_K_DM] = ma[1] - ma[0]
+    k[_K_SURGE] = 0.5 * p.rho * p.hull_drag_area
+    k[_K_CROSS] = 0.5 * p.rho * p.cross_flow_cd * p.diameter
+    k[_K_HALF] = 0.5 * p.length
+    k[_K_FIN] = 0.5 * p.rho * p.fin_area
+    k[_K_FIN_SLOPE] = p.fin_lift_slope
+    k[_K_FIN_CROSS] = p.fin_cross_flow
+    k[_K_FIN_X] = p.fin_x
+    k[_K_FIN_ALPHA] = 1.0 - math.exp(-dt / p.fin_time_constant)
+    k[_K_PROP_ALPHA] = 1.0 - math.exp(-dt / p.prop_time_constant)
+    k[_K_THRUST] = p.rho * p.prop_diameter**4 * (1.0 - p.thrust_deduction)
+    k[_K_WAKE] = 1.0 - p.wake_fraction
+    k[_K_PROP_D] = p.prop_diameter
+    k[_K_KT0] = p.prop_kt0
+    k[_K_KT_SLOPE] = p.prop_kt_slope
+    k[_K_REVERSE] = p.reverse_thrust_factor
+    k[_K_H] = p.cg_below_cb
+    k[_K_WEIGHT] = m * _GRAVITY  # = buoyancy: neutrally buoyant
+    k[_K_KP] = m_heave * wn * wn
+    k[_K_KD] = 2.0 * m_heave * wn
+    k[_K_ALTITUDE] = float(altitude)
+    k[_K_DEPTH_MAX] = p.depth_max_force
+    k[_K_N_MAX] = p.prop_max_rpm / 60.0
+    k[_K_FIN_MAX] = math.radians(p.fin_max_angle_deg)
+    return k
 
 
+def actuator_command(
+    constants: np.ndarray, thrust_fraction: float, rudder_deg: float
+) -> tuple[float, float]:
+    """Commanded (shaft speed [rev/s], rudder angle [rad]) for a thrust fraction and a fin
+    angle.
+
+    :param constants: the vector of :func:`vehicle_constants`.
+    :param thrust_fraction: in [-1, 1] (clipped), fraction of the maximum thrust (negative
+        astern). Thrust goes with the square of the shaft speed, so the shaft is commanded to
+        ``sign(f) * sqrt(|f|) * n_max``.
+    :param rudder_deg: vertical-fin angle [deg]; positive turns the vehicle right (clockwise
+        seen from above). Clipped to the fins' swing limit.
+    """
+    f = max(-1.0, min(1.0, float(thrust_fraction)))
+    shaft = math.copysign(math.sqrt(abs(f)) * float(constants[_K_N_MAX]), f)
+    fin_max = float(constants[_K_FIN_MAX])
+    return shaft, max(-fin_max, min(fin_max, math.radians(float(rudder_deg))))
+
+
+# ----------------------------------------------------------------------------------------
+# The load kernels (numba; the one source of truth for the vehicle's loads)
+# ----------------------------------------------------------------------------------------
+@njit(cache=True)
+def _signed_square(a: float, b: float, x0: float, x1: float) -> tuple[float, float]:
+    """``int f|f|`` and ``int x f|f|`` over ``[x0, x1]`` where ``f = a + b x`` keeps its sign."""
+    mid = a + b * 0.5 * (x0 + x1)
+    sign = 1.0 if mid >= 0.0 else -1.0
+    d1 = x1 - x0
+    d2 = x1 * x1 - x0 * x0
+    d3 = x1 * x1 * x1 - x0 * x0 * x0
+    d4 = x1 * x1 * x1 * x1 - x0 * x0 * x0 * x0
+    f2 = a * a * d1 + a * b * d2 + b * b * d3 / 3.0
+    xf2 = a * a * d2 / 2.0 + 2.0 * a * b * d3 / 3.0 + b * b * d4 / 4.0
+    return sign * f2, sign * xf2
+
+
+@njit(cache=True)
 def _cross_flow(a: float, b: float, half: float) -> tuple[float, float]:
     """Exact integrals of ``f|f|`` and ``x f|f|`` for ``f = a + b x`` over ``x in [-half, half]``.
 
@@ -322,14 +196,474 @@ def _cross_flow(a: float, b: float, half: float) -> tuple[float, float]:
     return _signed_square(a, b, x0, x1)
 
 
-def _signed_square(a: float, b: float, x0: float, x1: float) -> tuple[float, float]:
-    """``int f|f|`` and ``int x f|f|`` over ``[x0, x1]`` where ``f = a + b x`` keeps its sign."""
-    mid = a + b * 0.5 * (x0 + x1)
-    sign = 1.0 if mid >= 0.0 else -1.0
-    d1 = x1 - x0
-    d2 = x1 * x1 - x0 * x0
-    d3 = x1**3 - x0**3
-    d4 = x1**4 - x0**4
-    f2 = a * a * d1 + a * b * d2 + b * b * d3 / 3.0
-    xf2 = a * a * d2 / 2.0 + 2.0 * a * b * d3 / 3.0 + b * b * d4 / 4.0
-    return sign * f2, sign * xf2
+@njit(cache=True)
+def _loads(
+    k: np.ndarray,
+    act: np.ndarray,
+    z: float,
+    qx: float, qy: float, qz: float, qw: float,
+    lx: float, ly: float, lz: float,
+    ax: float, ay: float, az: float,
+) -> tuple[float, float, float, float, float, float]:  # fmt: skip
+    """Advance the actuator lags by one physics step, then return the total force and torque
+    on the CG, world frame [N, N m] (fx, fy, fz, tx, ty, tz).
+
+    :param k: the constants of :func:`vehicle_constants`.
+    :param act: the vehicle's actuator state (:data:`ACTUATOR_FIELDS`), updated in place.
+    :param z: world height of the CG [m].
+    :param qx: ``qx, qy, qz, qw``: body-to-world quaternion.
+    :param lx: ``lx, ly, lz``: CG velocity over ground, world frame [m/s].
+    :param ax: ``ax, ay, az``: angular velocity, world frame [rad/s].
+    """
+    n = act[0] + k[_K_PROP_ALPHA] * (act[2] - act[0])
+    delta = act[1] + k[_K_FIN_ALPHA] * (act[3] - act[1])
+    act[0] = n
+    act[1] = delta
+    # Body-to-world rotation matrix R (columns: body axes in world coordinates).
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qz * qw)
+    r02 = 2.0 * (qx * qz + qy * qw)
+    r10 = 2.0 * (qx * qy + qz * qw)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qx * qw)
+    r20 = 2.0 * (qx * qz - qy * qw)
+    r21 = 2.0 * (qy * qz + qx * qw)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    # Velocity relative to the water and angular velocity, body frame: R^T (.).
+    wx, wy, wz = lx - act[4], ly - act[5], lz - act[6]
+    u = r00 * wx + r10 * wy + r20 * wz
+    v = r01 * wx + r11 * wy + r21 * wz
+    w = r02 * wx + r12 * wy + r22 * wz
+    p = r00 * ax + r10 * ay + r20 * az
+    q = r01 * ax + r11 * ay + r21 * az
+    r = r02 * ax + r12 * ay + r22 * az
+    speed = math.sqrt(u * u + v * v + w * w)
+
+    # Hull damping about the CB: linear (surge, sway, yaw fade as exp(-3 U_r), as in Fossen,
+    # where drag and lift dominate at speed) ...
+    fade = math.exp(-3.0 * speed)
+    fx = -k[_K_DAMP] * fade * u - k[_K_SURGE] * abs(u) * u
+    fy = -k[_K_DAMP + 1] * fade * v
+    fz = -k[_K_DAMP + 2] * w
+    mx = -k[_K_DAMP + 3] * p
+    my = -k[_K_DAMP + 4] * q
+    mz = -k[_K_DAMP + 5] * fade * r
+    # ... and cross-flow drag integrated along the hull (local velocities v + x r, w - x q).
+    k_cross = k[_K_CROSS]
+    s0, s1 = _cross_flow(v, r, k[_K_HALF])
+    fy -= k_cross * s0
+    mz -= k_cross * s1
+    s0, s1 = _cross_flow(w, -q, k[_K_HALF])
+    fz -= k_cross * s0
+    my += k_cross * s1
+
+    # Rudder (vertical fins) at x_f, in the surge flow as in Fossen: side force
+    # -q_f C_L(delta) along body y (positive delta pushes the stern to port, turning right),
+    # drag q_f C_L(delta) |delta| along -x, q_f = 1/2 rho A u|u| (reversed astern). Lift of a
+    # low-aspect-ratio fin, C_L = a delta + c delta |delta|, holds over the 45 deg swing where
+    # Fossen's linear a delta holds to about 15 deg. The stern planes stay at 0 deg, so they
+    # add no load; fin damping is in the hull terms.
+    if delta != 0.0:
+        cl = k[_K_FIN_SLOPE] * delta + k[_K_FIN_CROSS] * delta * abs(delta)
+        q_fin = k[_K_FIN] * u * abs(u)
+        side = q_fin * cl
+        fy += side
+        fx -= q_fin * cl * delta
+        mz += k[_K_FIN_X] * side
+
+    # Propeller thrust along body x, K_T linear in the advance ratio J.
+    if n != 0.0:
+        advance = k[_K_WAKE] * u * (1.0 if n > 0.0 else -1.0)
+        j = max(0.0, advance / (abs(n) * k[_K_PROP_D]))
+        kt = max(0.0, k[_K_KT0] - k[_K_KT_SLOPE] * j)
+        thrust = k[_K_THRUST] * kt * n * abs(n)
+        fx += thrust if n > 0.0 else k[_K_REVERSE] * thrust
+
+    # Move the hydrodynamic loads from the CB (at +h on body z) to the CG: M += r_cb x F.
+    h = k[_K_H]
+    mx -= h * fy
+    my += h * fx
+    # Restoring moment of the buoyancy at the CB (the weight acts at the CG): r_cb x B.
+    mx -= h * k[_K_WEIGHT] * r21
+    my += h * k[_K_WEIGHT] * r20
+    # Depth keeping: a PD heave force towards the set altitude, world z, at the CG.
+    fz_world = -k[_K_KP] * (z - k[_K_ALTITUDE]) - k[_K_KD] * lz
+    fz_world = max(-k[_K_DEPTH_MAX], min(k[_K_DEPTH_MAX], fz_world))
+    fx += r20 * fz_world
+    fy += r21 * fz_world
+    fz += r22 * fz_world
+
+    # Added mass. PyBullet integrates m (dv/dt + w x v) = F; the vehicle obeys
+    # M_t dv_r/dt + w x (M_t v_r) = F (Fossen's C_A without the Munk moment, which he
+    # zeroes). Adding M_t (w x v_r) - w x (M_t v_r) and scaling by m / M_t gives that.
+    dm = k[_K_DM]  # m_a,y - m_a,x (= m_a,z - m_a,x)
+    fx += dm * (r * v - q * w)
+    fy += dm * r * u
+    fz -= dm * q * u
+    fx, fy, fz = fx * k[_K_SCALE], fy * k[_K_SCALE + 1], fz * k[_K_SCALE + 2]
+    mx, my, mz = mx * k[_K_SCALE + 3], my * k[_K_SCALE + 4], mz * k[_K_SCALE + 5]
+    return (
+        r00 * fx + r01 * fy + r02 * fz,
+        r10 * fx + r11 * fy + r12 * fz,
+        r20 * fx + r21 * fy + r22 * fz,
+        r00 * mx + r01 * my + r02 * mz,
+        r10 * mx + r11 * my + r12 * mz,
+        r20 * mx + r21 * my + r22 * mz,
+    )
+
+
+@njit(cache=True)
+def substep_loads(
+    k: np.ndarray,
+    act: np.ndarray,
+    pos: tuple[float, float, float],
+    orn: tuple[float, float, float, float],
+    lin: tuple[float, float, float],
+    ang: tuple[float, float, float],
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """:func:`_loads` of one vehicle from PyBullet's tuples: ``(force, torque)``, world frame
+    [N, N m]; advances the actuator lags in ``act`` (7,)."""
+    f = _loads(k, act, pos[2], orn[0], orn[1], orn[2], orn[3], *lin, *ang)
+    return (f[0], f[1], f[2]), (f[3], f[4], f[5])
+
+
+@njit(cache=True)
+def fleet_loads(
+    k: np.ndarray,
+    act: np.ndarray,
+    index: np.ndarray,
+    state: np.ndarray,
+    force: np.ndarray,
+    torque: np.ndarray,
+) -> None:
+    """:func:`_loads` of the vehicles ``index`` (M,) of a fleet, in one call.
+
+    :param act: (N, 7) actuator states of the whole fleet; rows ``index`` are advanced.
+    :param state: (M, 13) rigid-body states (:data:`STATE_FIELDS`) of those vehicles, in the
+        order of ``index``.
+    :param force: (M, 3) output, world frame [N].
+    :param torque: (M, 3) output, world frame [N m].
+    """
+    for j in range(index.shape[0]):
+        s = state[j]
+        f = _loads(
+            k, act[index[j]], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12]
+        )
+        force[j, 0] = f[0]
+        force[j, 1] = f[1]
+        force[j, 2] = f[2]
+        torque[j, 0] = f[3]
+        torque[j, 1] = f[4]
+        torque[j, 2] = f[5]
+
+
+# ----------------------------------------------------------------------------------------
+# Bodies
+# ----------------------------------------------------------------------------------------
+def _setup_world(client: BulletClient, dt: float) -> None:
+    """No gravity (the loads hold the weight and buoyancy), fixed time step ``dt`` [s]."""
+    client.setGravity(0.0, 0.0, 0.0)
+    client.setPhysicsEngineParameter(fixedTimeStep=dt, numSubSteps=0)
+
+
+def _create_body(
+    client: BulletClient, params: TorpedoParams, position: Sequence[float], visual: bool
+) -> int:
+    """One vehicle body at ``position`` (world, m): its mass and inertia, no collision shape,
+    PyBullet's damping zeroed, never asleep; a capsule to look at if ``visual``."""
+    visual_shape = -1
+    if visual:
+        visual_shape = client.createVisualShape(
+            pybullet.GEOM_CAPSULE,
+            radius=params.diameter / 2,
+            length=params.length - params.diameter,
+            rgbaColor=(1.0, 0.85, 0.1, 1.0),
+            visualFramePosition=(0.0, 0.0, params.cg_below_cb),
+            visualFrameOrientation=pybullet.getQuaternionFromEuler((0.0, math.pi / 2, 0.0)),
+        )
+    body = client.createMultiBody(
+        baseMass=params.mass,
+        baseCollisionShapeIndex=-1,
+        baseVisualShapeIndex=visual_shape,
+        basePosition=tuple(float(x) for x in position),
+    )
+    client.changeDynamics(
+        body,
+        -1,
+        linearDamping=0.0,
+        angularDamping=0.0,
+        localInertiaDiagonal=params.inertia,
+        activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
+    )
+    return body
+
+
+def _place(
+    client: BulletClient, body: int, position: Sequence[float], altitude: float, heading: float
+) -> None:
+    """Put ``body`` at rest, level, at ``position`` (world x, y [m]) and ``altitude`` [m],
+    heading ``heading`` [rad] counter-clockwise from world +x."""
+    client.resetBasePositionAndOrientation(
+        body,
+        (float(position[0]), float(position[1]), float(altitude)),
+        pybullet.getQuaternionFromEuler((0.0, 0.0, float(heading))),
+    )
+    client.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+class TorpedoAUV:
+    """A torpedo AUV in a PyBullet world, stepped at ``pyb_freq`` with explicit loads.
+
+    :param client: the PyBullet client that owns the body (the env owns the client).
+    :param params: vehicle parameters, SI units.
+    :param pyb_freq: physics frequency [Hz].
+    :param altitude: depth-keeping set point, height of the CG above the seabed [m].
+    :param visual: give the body a capsule to look at (PyBullet's GUI).
+    """
+
+    def __init__(
+        self,
+        client: BulletClient,
+        params: TorpedoParams,
+        pyb_freq: float,
+        altitude: float,
+        visual: bool = False,
+    ) -> None:
+        self.client = client
+        self.params = params
+        self.dt = 1.0 / pyb_freq
+        self.altitude = float(altitude)
+        self.constants = vehicle_constants(params, pyb_freq, altitude)
+        self._cid = client._client
+        _setup_world(client, self.dt)
+        self.body = _create_body(client, params, (0.0, 0.0, self.altitude), visual)
+        self.actuators = np.zeros(len(ACTUATOR_FIELDS))
+        """(7,) actuator and current state (:data:`ACTUATOR_FIELDS`), read by the kernel."""
+        self.reset((0.0, 0.0), 0.0)
+
+    # ------------------------------------------------------------------------------------
+    def reset(self, position_xy: tuple[float, float], heading: float) -> None:
+        """Place the vehicle at rest, level, at ``position_xy`` (world, m) and ``heading``
+        (rad, counter-clockwise from world +x), with actuators at rest."""
+        _place(self.client, self.body, position_xy, self.altitude, heading)
+        self.actuators[0:2] = 0.0
+
+    def command(self, thrust_fraction: float, rudder_deg: float) -> None:
+        """Set actuator commands held until the next call (see :func:`actuator_command`)."""
+        self.actuators[2:4] = actuator_command(self.constants, thrust_fraction, rudder_deg)
+
+    def set_current(self, current: tuple[float, float, float]) -> None:
+        """Set the water velocity, world frame [m/s], constant until changed."""
+        self.actuators[4:7] = (float(current[0]), float(current[1]), float(current[2]))
+
+    @property
+    def current(self) -> tuple[float, float, float]:
+        """The water velocity, world frame [m/s]."""
+        cx, cy, cz = self.actuators[4:7].tolist()
+        return cx, cy, cz
+
+    @property
+    def shaft_speed(self) -> float:
+        """Propeller speed [rev/s], signed."""
+        return float(self.actuators[0])
+
+    @property
+    def rudder_angle(self) -> float:
+        """Rudder angle [rad]; positive pushes the stern to port (turns right)."""
+        return float(self.actuators[1])
+
+    def advance(self, n_steps: int) -> None:
+        """Run ``n_steps`` physics steps of ``dt`` seconds with the current commands."""
+        body, cid, k, act = self.body, self._cid, self.constants, self.actuators
+        get_pose = pybullet.getBasePositionAndOrientation
+        get_velocity = pybullet.getBaseVelocity
+        apply_force = pybullet.applyExternalForce
+        apply_torque = pybullet.applyExternalTorque
+        step = pybullet.stepSimulation
+        loads = substep_loads
+        for _ in range(n_steps):
+            pos, orn = get_pose(body, cid)
+            lin, ang = get_velocity(body, cid)
+            force, torque = loads(k, act, pos, orn, lin, ang)
+            apply_force(body, -1, force, pos, _WORLD, cid)
+            apply_torque(body, -1, torque, _WORLD, cid)
+            step(cid)
+
+    # ------------------------------------------------------------------------------------
+    def raw_state(
+        self,
+    ) -> tuple[tuple[float, float, float], tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """PyBullet's (CG position world [m], body-to-world quaternion (x, y, z, w), velocity
+        over ground world [m/s], angular velocity world [rad/s])."""
+        pos, orn = pybullet.getBasePositionAndOrientation(self.body, self._cid)
+        lin, ang = pybullet.getBaseVelocity(self.body, self._cid)
+        return pos, orn, lin, ang
+
+    def state(self) -> tuple[tuple[float, ...], float, tuple[float, ...], tuple[float, ...]]:
+        """Return (CG position world [m], heading [rad], velocity over ground world [m/s],
+        angular velocity world [rad/s]). Heading is the angle of body x in the world xy
+        plane, counter-clockwise from east."""
+        pos, orn, lin, ang = self.raw_state()
+        return pos, quaternion_heading(*orn), lin, ang
+
+
+@njit(cache=True)
+def quaternion_heading(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Heading [rad] of body x in the world xy plane, counter-clockwise from east, of the
+    body-to-world quaternion (x, y, z, w)."""
+    return math.atan2(2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+class TorpedoFleet:
+    """N torpedo AUVs in one PyBullet world (one body each, no collision shapes, so no
+    contact), stepped together at ``pyb_freq`` with the loads of :func:`fleet_loads`.
+
+    Vehicle ``i`` lives around its own world origin ``origins[i]``; origins should lie far
+    apart (tens of metres), as Bullet's broadphase costs grow with the number of bodies whose
+    bounds overlap, even without collision shapes.
+
+    The fleet keeps every vehicle's rigid-body state of the last read in :attr:`state`, so a
+    step reads each body's state once per physics step: the first physics step of
+    :meth:`advance` uses the state read after the previous one (by :meth:`read`). This holds
+    while nothing else moves the bodies, which is why the fleet owns its client.
+
+    :param client: the PyBullet client (owned by the caller, used only by this fleet).
+    :param params: vehicle parameters, SI units (the same for every vehicle).
+    :param pyb_freq: physics frequency [Hz].
+    :param altitude: depth-keeping set point, height of the CG above the seabed [m].
+    :param origins: (N, 2) world positions of the vehicles' start points [m].
+    """
+
+    def __init__(
+        self,
+        client: BulletClient,
+        params: TorpedoParams,
+        pyb_freq: float,
+        altitude: float,
+        origins: np.ndarray,
+    ) -> None:
+        self.client = client
+        self.params = params
+        self.dt = 1.0 / pyb_freq
+        self.altitude = float(altitude)
+        self.constants = vehicle_constants(params, pyb_freq, altitude)
+        self.origins = np.asarray(origins, dtype=np.float64)
+        self._cid = client._client
+        _setup_world(client, self.dt)
+        n = len(self.origins)
+        self.bodies = [
+            _create_body(client, params, (x, y, self.altitude), False)
+            for x, y in self.origins.tolist()
+        ]
+        self.actuators = np.zeros((n, len(ACTUATOR_FIELDS)))
+        """(N, 7) actuator and current states (:data:`ACTUATOR_FIELDS`)."""
+        self.state = np.zeros((n, len(STATE_FIELDS)))
+        """(N, 13) rigid-body states (:data:`STATE_FIELDS`) of the last :meth:`read`."""
+        self._asleep = np.zeros(n, dtype=bool)
+        self._force = np.zeros((n, 3))
+        self._torque = np.zeros((n, 3))
+        self.read(np.arange(n))
+
+    def __len__(self) -> int:
+        return len(self.bodies)
+
+    def reset(self, i: int, position_xy: Sequence[float], heading: float) -> None:
+        """Place vehicle ``i`` at rest, level, at ``position_xy`` (world, m) and ``heading``
+        (rad), actuators at rest. Call :meth:`read` before the next :meth:`advance`.
+
+        :raises RuntimeError: the vehicle is frozen (:meth:`wake` it first).
+        """
+        if self._asleep[i]:
+            raise RuntimeError(f"vehicle {i} is frozen: wake() the fleet before reset()")
+        _place(self.client, self.bodies[i], position_xy, self.altitude, heading)
+        self.actuators[i, 0:2] = 0.0
+
+    def freeze(self, i: int) -> None:
+        """Stop vehicle ``i`` and put its body to sleep, so the world's steps skip it (it
+        costs nearly nothing until :meth:`wake`)."""
+        body = self.bodies[i]
+        self.client.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self.client.changeDynamics(
+            body, -1, activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING
+        )
+        self.client.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
+        self._asleep[i] = True
+
+    def wake(self) -> None:
+        """Wake every frozen vehicle.
+
+        Bullet integrates a woken body only from the second world step after waking, so this
+        steps the world once, without loads: every vehicle moves on by one physics step.
+        Call it only before placing every vehicle anew with :meth:`reset`.
+        """
+        asleep = np.flatnonzero(self._asleep).tolist()
+        for i in asleep:
+            for state in (
+                pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
+                pybullet.ACTIVATION_STATE_WAKE_UP,
+            ):
+                self.client.changeDynamics(self.bodies[i], -1, activationState=state)
+        if asleep:
+            pybullet.stepSimulation(self._cid)
+        self._asleep[:] = False
+
+    def read(self, index: np.ndarray) -> np.ndarray:
+        """Read the rigid-body states of the vehicles ``index`` (M,) from PyBullet into
+        :attr:`state` and return them, (M, 13) in the order of ``index``."""
+        cid = self._cid
+        get_pose = pybullet.getBasePositionAndOrientation
+        get_velocity = pybullet.getBaseVelocity
+        bodies = self.bodies
+        flat: list[float] = []
+        for i in index.tolist():
+            pos, orn = get_pose(bodies[i], cid)
+            lin, ang = get_velocity(bodies[i], cid)
+            flat += pos
+            flat += orn
+            flat += lin
+            flat += ang
+        rows = np.frombuffer(array("d", flat)).reshape(len(index), len(STATE_FIELDS))
+        self.state[index] = rows
+        return rows
+
+    def advance(self, n_steps: int, index: np.ndarray) -> np.ndarray:
+        """Run ``n_steps`` physics steps with the current commands, applying loads to the
+        vehicles ``index`` (M,) only, then read their states.
+
+        :param index: increasing vehicle indices (int64); every other vehicle should be
+            frozen (:meth:`freeze`), as it gets no loads.
+        :return: (M, 13) states after the steps, in the order of ``index`` (also in
+            :attr:`state`).
+        """
+        cid, k, act = self._cid, self.constants, self.actuators
+        get_pose = pybullet.getBasePositionAndOrientation
+        get_velocity = pybullet.getBaseVelocity
+        apply_force = pybullet.applyExternalForce
+        apply_torque = pybullet.applyExternalTorque
+        step = pybullet.stepSimulation
+        m = len(index)
+        bodies = [self.bodies[i] for i in index.tolist()]
+        force, torque = self._force[:m], self._torque[:m]
+        state = self.state[index]
+        positions = state[:, :3].tolist()
+        for s in range(n_steps):
+            if s:
+                flat: list[float] = []
+                positions = []
+                for body in bodies:
+                    pos, orn = get_pose(body, cid)
+                    lin, ang = get_velocity(body, cid)
+                    positions.append(pos)
+                    flat += pos
+                    flat += orn
+                    flat += lin
+                    flat += ang
+                state = np.frombuffer(array("d", flat)).reshape(m, len(STATE_FIELDS))
+            fleet_loads(k, act, index, state, force, torque)
+            for body, pos, f, t in zip(
+                bodies, positions, force.tolist(), torque.tolist(), strict=True
+            ):
+                apply_force(body, -1, f, pos, _WORLD, cid)
+                apply_torque(body, -1, t, _WORLD, cid)
+            step(cid)
+        return self.read(index)

@@ -23,6 +23,10 @@ ENV_IDS: tuple[str, ...] = ("ReefAUV-v0", "ReefGrid-Fixed-v0", "ReefGrid-Random-
 
 _EXPORTS: dict[str, str] = {
     "ContextObservation": "reef_sb3.wrappers",
+    "VecContextObservation": "reef_sb3.wrappers",
+    "ReefAUVVecEnv": "reef_sb3.envs.reef_auv_vec",
+    "make_task_vec_env": "reef_sb3.vec_env",
+    "seed_each": "reef_sb3.vec_env",
     "CurrentSampler": "reef_sb3.tasks",
     "Task": "reef_sb3.tasks",
     "TaskSet": "reef_sb3.tasks",

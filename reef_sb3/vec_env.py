@@ -1,0 +1,198 @@
+"""Vectorised envs with one fixed task per sub-env, and per-sub-env seeding.
+
+- :func:`make_task_vec_env` -- one sub-env per task, episode-monitored, context-wrapped;
+  ``ReefAUV-v0`` gets the batched :class:`reef_sb3.ReefAUVVecEnv` (all vehicles in one
+  PyBullet world), every other env id a ``DummyVecEnv`` of single envs.
+- :func:`seed_each` -- seed sub-env ``i`` with ``seeds[i]`` at the next ``reset()``.
+- :class:`ExactVecMonitor` -- SB3's ``VecMonitor`` with ``Monitor``'s arithmetic.
+
+Both follow SB3's conventions: ``venv.seed(s)`` seeds sub-env ``i`` with ``s + i`` at the next
+``reset()``; ``info["episode"]`` (``{"r", "l", "t"}``) appears at the end of every episode.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from reef_sb3.tasks import Task
+from reef_sb3.wrappers import ContextObservation
+
+__all__ = ["ExactVecMonitor", "make_task_vec_env", "seed_each"]
+
+
+def make_task_vec_env(
+    env_id: str,
+    tasks: Sequence[Task | ArrayLike],
+    *,
+    seed: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    wrapper: Callable[..., gym.Env] | None = ContextObservation,
+    wrapper_kwargs: dict[str, Any] | None = None,
+    auto_reset: bool = True,
+) -> VecEnv:
+    """A vectorised env with one sub-env per entry of ``tasks``, each fixed to its task.
+
+    :param env_id: a registered env id (``ReefAUV-v0``, ``ReefGrid-Fixed-v0``, ...).
+    :param tasks: one entry per sub-env: a :class:`~reef_sb3.tasks.Task` (the sub-env keeps its
+        context and reports its name as ``info["task"]``) or a context vector.
+    :param seed: sub-env ``i`` is seeded with ``seed + i`` at the first ``reset()`` (SB3's
+        convention); ``None`` leaves them unseeded.
+    :param env_kwargs: constructor arguments of every sub-env, except ``context``/``tasks``
+        (set from ``tasks``).
+    :param wrapper: observation wrapper of each sub-env, called as
+        ``wrapper(env, **wrapper_kwargs)``; default the flat
+        :class:`~reef_sb3.wrappers.ContextObservation`, ``None`` for the bare env.
+    :param wrapper_kwargs: keyword arguments of ``wrapper``.
+    :param auto_reset: ``True``: SB3's automatic reset (``info["terminal_observation"]``).
+        ``False``: each ``reset()`` plays one episode per sub-env; a sub-env whose episode has
+        ended is frozen (not stepped; reward 0 and ``done`` True) until the next ``reset()``
+        (``ReefAUVVecEnv(auto_reset=False)``, else
+        :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`). Read an episode's
+        ``info["episode"]`` at the step it ends, the first ``done``.
+    :return: an SB3 ``VecEnv`` whose sub-envs are episode-monitored (``info["episode"]``).
+        For ``ReefAUV-v0`` with ``wrapper`` ``ContextObservation`` or ``None`` (and no
+        ``render_mode``) it is a :class:`reef_sb3.ReefAUVVecEnv` (wrapped in
+        :class:`~reef_sb3.wrappers.VecContextObservation` and :class:`ExactVecMonitor`), with the
+        same dynamics, observations and seeding as single envs; otherwise a ``DummyVecEnv`` of
+        ``Monitor(wrapper(gym.make(env_id, ...)))``.
+    :raises ValueError: no tasks, or ``env_kwargs`` holding ``context``/``tasks``.
+    """
+    tasks = list(tasks)
+    if not tasks:
+        raise ValueError("make_task_vec_env needs at least one task (one per sub-env)")
+    env_kwargs = dict(env_kwargs or {})
+    wrapper_kwargs = dict(wrapper_kwargs or {})
+    clash = sorted({"context", "tasks"} & set(env_kwargs))
+    if clash:
+        raise ValueError(f"env_kwargs must not set {clash}: each sub-env's task comes from tasks=")
+    if wrapper is not None and not callable(wrapper):
+        raise TypeError(f"wrapper must be callable or None, got {wrapper!r}")
+
+    if (
+        env_id == "ReefAUV-v0"
+        and wrapper in (None, ContextObservation)
+        and env_kwargs.get("render_mode") is None
+    ):
+        return _batched_auv(tasks, seed, env_kwargs, wrapper, wrapper_kwargs, auto_reset)
+
+    def make(task: Task | ArrayLike) -> Callable[[], gym.Env]:
+        def thunk() -> gym.Env:
+            if isinstance(task, Task):  # a one-task set: same context, reports info["task"]
+                env = gym.make(env_id, context=task.context, tasks=task, **env_kwargs)
+            else:
+                env = gym.make(env_id, context=np.asarray(task), **env_kwargs)
+            if wrapper is not None:
+                env = wrapper(env, **wrapper_kwargs)
+            return Monitor(env)
+
+        return thunk
+
+    if auto_reset:
+        venv = DummyVecEnv([make(task) for task in tasks])
+    else:
+        from reef_sb3.evaluation.episodes import SingleEpisodeVecEnv
+
+        venv = SingleEpisodeVecEnv([make(task) for task in tasks])
+    if seed is not None:
+        venv.seed(seed)
+    return venv
+
+
+def _batched_auv(
+    tasks: list[Task | ArrayLike],
+    seed: int | None,
+    env_kwargs: dict[str, Any],
+    wrapper: Callable[..., gym.Env] | None,
+    wrapper_kwargs: dict[str, Any],
+    auto_reset: bool,
+) -> VecEnv:
+    from reef_sb3.envs.reef_auv_vec import ReefAUVVecEnv
+    from reef_sb3.wrappers import VecContextObservation
+
+    venv: VecEnv = ReefAUVVecEnv(
+        len(tasks), tasks=tasks, seed=seed, auto_reset=auto_reset, **env_kwargs
+    )
+    if wrapper is not None:
+        venv = VecContextObservation(venv, **wrapper_kwargs)
+    return ExactVecMonitor(venv)
+
+
+class ExactVecMonitor(VecMonitor):
+    """SB3's ``VecMonitor`` with the arithmetic of SB3's ``Monitor``, so a vectorised env's
+    ``info["episode"]`` equals what ``Monitor`` around each sub-env reports.
+
+    ``VecMonitor`` sums the rewards in float32; this sums the rewards the env returns (the
+    float64 ones of :class:`reef_sb3.ReefAUVVecEnv`) as ``Monitor`` does (``sum`` of the
+    episode's rewards as Python floats, ``"r"`` rounded to 6 decimals, ``"l"`` an int). Steps
+    of sub-envs frozen at the end of their episode (``info["frozen"]``, ``auto_reset=False``)
+    are not counted: each episode is reported once, at the step it ends.
+    """
+
+    def __init__(
+        self, venv: VecEnv, filename: str | None = None, info_keywords: tuple[str, ...] = ()
+    ) -> None:
+        super().__init__(venv, filename, info_keywords)
+        self._rewards: list[list[float]] = [[] for _ in range(self.num_envs)]
+
+    def reset(self) -> VecEnvObs:
+        self._rewards = [[] for _ in range(self.num_envs)]
+        return super().reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        new_infos = list(infos)
+        for i, (reward, done) in enumerate(zip(rewards.tolist(), dones.tolist(), strict=True)):
+            if infos[i].get("frozen"):
+                continue
+            episode = self._rewards[i]
+            episode.append(reward)
+            if done:
+                info = dict(infos[i])
+                episode_info = {
+                    "r": round(sum(episode), 6),
+                    "l": len(episode),
+                    "t": round(time.time() - self.t_start, 6),
+                }
+                for key in self.info_keywords:
+                    episode_info[key] = info[key]
+                info["episode"] = episode_info
+                self.episode_count += 1
+                self._rewards[i] = []
+                if self.results_writer:
+                    self.results_writer.write_row(episode_info)
+                new_infos[i] = info
+        return obs, rewards, dones, new_infos
+
+
+def seed_each(venv: VecEnv, seeds: Sequence[int]) -> None:
+    """Make the next ``reset()`` of ``venv`` seed sub-env ``i`` with ``seeds[i]``.
+
+    Works through any stack of ``VecEnvWrapper`` for SB3's ``DummyVecEnv``/``SubprocVecEnv``
+    (which keep the pending seeds in ``_seeds``) and for :class:`reef_sb3.ReefAUVVecEnv`.
+
+    :param venv: a (possibly wrapped) ``VecEnv``.
+    :param seeds: one integer per sub-env.
+    :raises ValueError: ``len(seeds) != venv.num_envs``.
+    :raises TypeError: a seed that is not an integer.
+    """
+    seeds = list(seeds)
+    if len(seeds) != venv.num_envs:
+        raise ValueError(
+            f"seed_each needs {venv.num_envs} seeds (one per sub-env), got {len(seeds)}"
+        )
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int | np.integer):
+            raise TypeError(f"seeds must be integers, got {s!r}")
+    base = venv
+    while isinstance(base, VecEnvWrapper):
+        base = base.venv
+    base._seeds = [int(s) for s in seeds]
