@@ -26,12 +26,18 @@ from pybullet_utils.bullet_client import BulletClient
 from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField, detect_into
 from reef_sb3.envs.torpedo import TorpedoAUV, actuator_command
 from reef_sb3.envs.torpedo_params import TorpedoParams
-from reef_sb3.tasks import check_interest_mask, resolve_tasks, validate_context
+from reef_sb3.tasks import TaskSet, check_interest_mask, resolve_tasks, validate_context
 
 CONTEXT_DIM = 7
 """Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4)."""
 MAX_CURRENT = 5.0
-"""Largest accepted current component [m/s] (the vehicle makes about 1.8 m/s)."""
+"""Largest accepted horizontal current component |c_x|, |c_y| [m/s] (the vehicle makes about
+1.8 m/s)."""
+MAX_VERTICAL_CURRENT = 0.5
+"""Largest accepted vertical current |c_z| [m/s]. The depth keeping's heave force (60 N at
+most) meets the heave drag of the held vehicle at 0.56 m/s; beyond that the current carries
+the vehicle off (4 m in 100 s at 0.6 m/s, 144 m at 2 m/s). At 0.5 m/s it holds the set
+altitude within 20 cm (``bench/auv_physics.py``). The limit is the default vehicle's."""
 
 ACTIONS: tuple[str, ...] = ("forward", "turn_right", "turn_left", "backward", "no_op")
 """Names of the ``Discrete(5)`` actions, by index."""
@@ -54,15 +60,41 @@ FAILURE_REASONS: tuple[str, ...] = ("", "left_search_area")
 
 def validate_auv_context(context: Any) -> np.ndarray:
     """Return ``context`` as a float32 array of shape (7,), or raise ``ValueError`` naming the
-    problem: not 7 finite numbers (:func:`reef_sb3.tasks.validate_context`), a current
-    component beyond ``MAX_CURRENT``, a mask entry other than 0 or 1, or no organism type of
+    problem: not 7 finite numbers (:func:`reef_sb3.tasks.validate_context`), a horizontal
+    current component beyond :data:`MAX_CURRENT`, a vertical one beyond
+    :data:`MAX_VERTICAL_CURRENT`, a mask entry other than 0 or 1, or no organism type of
     interest."""
     c = validate_context(context, CONTEXT_DIM, name="ReefAUV-v0 context (c_x, c_y, c_z, mask)")
     current, mask = c[:3], c[3:]
-    if np.any(np.abs(current) > MAX_CURRENT):
-        raise ValueError(f"context current {current.tolist()} exceeds +-{MAX_CURRENT} m/s")
+    if np.any(np.abs(current[:2]) > MAX_CURRENT):
+        raise ValueError(
+            f"context current {current.tolist()} exceeds +-{MAX_CURRENT} m/s horizontally"
+        )
+    if abs(current[2]) > MAX_VERTICAL_CURRENT:
+        raise ValueError(
+            f"context vertical current c_z = {float(current[2]):g} m/s exceeds "
+            f"+-{MAX_VERTICAL_CURRENT} m/s, the most the vehicle's depth keeping holds "
+            "(MAX_VERTICAL_CURRENT)"
+        )
     check_interest_mask(mask, TYPE_NAMES, "organism type")
     return c
+
+
+def check_task_contexts(tasks: Any) -> None:
+    """Validate every context of a finite task set (:func:`validate_auv_context`), so a bad
+    task stops the env's construction rather than the episode that draws it; a sampler's
+    draws are checked as they are drawn.
+
+    :param tasks: what :func:`reef_sb3.tasks.resolve_tasks` returned (a ``TaskSet``, another
+        sampler, or None).
+    :raises ValueError: a task's context is invalid; the message names the task.
+    """
+    if isinstance(tasks, TaskSet):
+        for task in tasks:
+            try:
+                validate_auv_context(task.context)
+            except ValueError as exc:
+                raise ValueError(f"task {task.name!r}: {exc}") from exc
 
 
 def initial_context(
@@ -102,10 +134,11 @@ def episode_task(
 
 
 CONTEXT_SPACE = spaces.Box(
-    np.array([-MAX_CURRENT] * 3 + [0.0] * 4, dtype=np.float32),
-    np.array([MAX_CURRENT] * 3 + [1.0] * 4, dtype=np.float32),
+    np.array([-MAX_CURRENT] * 2 + [-MAX_VERTICAL_CURRENT] + [0.0] * 4, dtype=np.float32),
+    np.array([MAX_CURRENT] * 2 + [MAX_VERTICAL_CURRENT] + [1.0] * 4, dtype=np.float32),
 )
-"""Bounds of the (7,) context: current within +-``MAX_CURRENT`` m/s, mask in [0, 1]."""
+"""Bounds of the (7,) context: horizontal current within +-:data:`MAX_CURRENT` m/s, vertical
+within +-:data:`MAX_VERTICAL_CURRENT` m/s, mask in [0, 1]."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +174,9 @@ class ReefAUVConfig:
     ctrl_freq: int = 2
     """Control frequency [Hz] (one action per ``1 / ctrl_freq`` s)."""
     pyb_freq: int = 20
-    """Physics frequency [Hz], a multiple of ``ctrl_freq``."""
+    """Physics frequency [Hz], a multiple of ``ctrl_freq``. The integration is second order:
+    at 20 Hz a 100 s random trajectory ends within about 25 cm of the converged one, at 40 Hz
+    within 7 cm, at twice the cost per step (``bench/auv_physics.py``)."""
     thrust_fraction: float = 0.5
     """Thrust of the forward, turn and (negated) backward actions, fraction of the maximum."""
     fin_angle_deg: float = 45.0
@@ -329,10 +364,12 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
     """A torpedo AUV over a reef floor with organisms of four types, under a water current.
 
     ## Description
-    The vehicle starts at rest at the origin, ``altitude`` above a flat seabed, heading
-    ``start_heading_deg``. Each type of organism lives in its own disc-shaped area; the task
-    (context) says which types are of interest and what the current is. An oracle detector
-    reports organisms within ``detection_radius`` in four body-frame quadrants.
+    The vehicle starts at the origin, ``altitude`` above a flat seabed, heading
+    ``start_heading_deg``, level and moving with the water: its velocity over ground is the
+    horizontal current (so the first steps do not drag it sideways and roll it). Each type of
+    organism lives in its own disc-shaped area; the task (context) says which types are of
+    interest and what the current is. An oracle detector reports organisms within
+    ``detection_radius`` in four body-frame quadrants.
 
     ## Action space
     ``Discrete(5)``, each held for ``1 / ctrl_freq`` s (0.5 s):
@@ -355,9 +392,11 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
 
     ## Context
     ``c = (c_x, c_y, c_z, o_red, o_blue, o_green, o_black)``: current in the world frame
-    [m/s] and the 0/1 mask of types of interest. Given as ``context=`` or as ``current=`` and
-    ``organism_mask=``; changed per episode with ``reset(options={"context": c})``; drawn per
-    episode from a task set with ``tasks=`` (``info["task"]`` names the task).
+    [m/s] (|c_x|, |c_y| <= :data:`MAX_CURRENT`, |c_z| <= :data:`MAX_VERTICAL_CURRENT`, what
+    depth keeping holds) and the 0/1 mask of types of interest. Given as ``context=`` or as
+    ``current=`` and ``organism_mask=``; changed per episode with
+    ``reset(options={"context": c})``; drawn per episode from a task set with ``tasks=``
+    (``info["task"]`` names the task; a set's contexts are all checked at construction).
 
     ## Rewards
     ``reward_success`` (+1000) when every organism of interest has been detected;
@@ -395,6 +434,7 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
                 f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}"
             )
         self._tasks = resolve_tasks(tasks, context_dim=CONTEXT_DIM)
+        check_task_contexts(self._tasks)
         self.render_mode = render_mode
         self.render_size = int(render_size)
         self.ctrl_freq = int(cfg.ctrl_freq)
@@ -551,12 +591,15 @@ __all__ = [
     "CONTEXT_DIM",
     "CONTEXT_SPACE",
     "FAILURE_REASONS",
+    "MAX_CURRENT",
+    "MAX_VERTICAL_CURRENT",
     "OBSERVATION_DIM",
     "OBSERVATION_LAYOUT",
     "QUADRANT_NAMES",
     "TYPE_NAMES",
     "ReefAUVConfig",
     "ReefAUVEnv",
+    "check_task_contexts",
     "episode_task",
     "initial_context",
     "validate_auv_context",

@@ -32,6 +32,7 @@ from reef_sb3.envs.reef_auv import (
     ReefAUVConfig,
     _observe,
     _outcome,
+    check_task_contexts,
     episode_task,
     initial_context,
     validate_auv_context,
@@ -196,6 +197,7 @@ class ReefAUVVecEnv(VecEnv):
             )
         else:
             shared = resolve_tasks(tasks, context_dim=CONTEXT_DIM)
+            check_task_contexts(shared)
             self._samplers = [shared] * n
             contexts = self._initial_contexts(n, context, current, organism_mask)
 

@@ -15,16 +15,20 @@ Every physics step applies exactly one force and one torque (world frame, at the
 * restoring loads: weight at the CG and buoyancy at the CB (neutrally buoyant, self-righting);
 * thrust along body x from a propeller with a K_T(J) curve and a first-order shaft lag;
 * rudder (vertical fins) lift and drag, non-linear in the fin angle up to the 45 deg swing;
-* hull damping: linear (fading with speed), quadratic surge drag, and the cross-flow drag
-  integrated exactly along the hull;
+* hull damping: linear (surge, sway and yaw fading with speed), quadratic surge drag, and the
+  cross-flow drag integrated exactly along the hull;
 * a depth-keeping heave force (an idealised controller that belongs to the vehicle).
 
 All hydrodynamic loads act on the velocity relative to the water, ``v_r = v - v_current``,
-so a passive vehicle drifts with the current. Added mass is modelled by scaling each
-body-frame load component by ``m / (m + m_a)`` (diagonal added mass) and adding the
-translational added-mass Coriolis terms; the Munk moment is left out, as Fossen does.
-PyBullet's gravity is off and its default damping (0.04) is zeroed, so these are the only
-loads.
+so a passive vehicle drifts with the current, and a vehicle placed by ``reset`` starts moving
+with the water (velocity over ground = the horizontal current), so that, the current being
+uniform and constant, its motion through the water is the same as in still water. Added mass
+is modelled by scaling each body-frame load component by ``m / (m + m_a)`` (diagonal added
+mass) and adding the translational added-mass Coriolis forces (ours; Fossen zeroes them);
+the Munk moment is left out, as Fossen does. PyBullet's gravity is off and its default
+damping (0.04) is zeroed, so these are the only loads. The loads are evaluated so that
+Bullet's semi-implicit Euler step integrates them to second order in the step (see
+:func:`_loads`). Which choices are Fossen's and which are ours: ``torpedo_params.py``.
 """
 
 from __future__ import annotations
@@ -46,31 +50,34 @@ _GRAVITY = 9.81  # [m/s^2]
 # Layout of the float64 constants vector built by `vehicle_constants` (read by the kernels).
 _K_SCALE = 0  # 6 entries: m / (m + m_a) per body-frame component (x, y, z, roll, pitch, yaw)
 _K_DAMP = 6  # 6 entries: linear damping, same order
-_K_DM = 12  # m_a,y - m_a,x (= m_a,z - m_a,x) [kg]
-_K_SURGE = 13  # 1/2 rho C_D0 S [kg/m]
-_K_CROSS = 14  # 1/2 rho C_Dc D [kg/m^2]
-_K_HALF = 15  # half the hull length [m]
-_K_FIN = 16  # 1/2 rho A_fin [kg/m]
-_K_FIN_SLOPE = 17  # linear lift slope of the rudder [1/rad]
-_K_FIN_CROSS = 18  # non-linear lift term of the rudder [1/rad^2]
-_K_FIN_X = 19  # body x of the rudder [m]
-_K_FIN_ALPHA = 20  # fin servo lag per physics step, 1 - exp(-dt / T_delta)
-_K_PROP_ALPHA = 21  # shaft lag per physics step, 1 - exp(-dt / T_n)
-_K_THRUST = 22  # rho D^4 (1 - t) [kg/m]
-_K_WAKE = 23  # 1 - w
-_K_PROP_D = 24  # propeller diameter [m]
-_K_KT0 = 25  # K_T at J = 0
-_K_KT_SLOPE = 26  # -dK_T/dJ
-_K_REVERSE = 27  # reverse thrust factor
-_K_H = 28  # CG below CB [m]
-_K_WEIGHT = 29  # m g = buoyancy [N]
-_K_KP = 30  # depth-keeping stiffness [N/m]
-_K_KD = 31  # depth-keeping damping [N s/m]
-_K_ALTITUDE = 32  # depth-keeping set point, world z of the CG [m]
-_K_DEPTH_MAX = 33  # saturation of the depth-keeping force [N]
-_K_N_MAX = 34  # largest shaft speed [rev/s]
-_K_FIN_MAX = 35  # fin swing limit [rad]
-_N_CONSTANTS = 36
+_K_CA = 12  # 3 entries: added-mass Coriolis force coefficients c_x, c_y, c_z [kg]
+_K_SURGE = 15  # 1/2 rho C_D0 S [kg/m]
+_K_CROSS = 16  # 1/2 rho C_Dc D [kg/m^2]
+_K_HALF = 17  # half the hull length [m]
+_K_FIN = 18  # 1/2 rho A_fin [kg/m]
+_K_FIN_SLOPE = 19  # linear lift slope of the rudder [1/rad]
+_K_FIN_CROSS = 20  # non-linear lift term of the rudder [1/rad^2]
+_K_FIN_X = 21  # body x of the rudder [m]
+_K_FIN_ALPHA = 22  # fin servo lag per physics step, a = 1 - exp(-dt / T_delta)
+_K_PROP_ALPHA = 23  # shaft lag per physics step, a = 1 - exp(-dt / T_n)
+_K_THRUST = 24  # rho D^4 (1 - t) [kg/m]
+_K_WAKE = 25  # 1 - w
+_K_PROP_D = 26  # propeller diameter [m]
+_K_KT0 = 27  # K_T at J = 0
+_K_KT_SLOPE = 28  # -dK_T/dJ
+_K_REVERSE = 29  # reverse thrust factor
+_K_H = 30  # CG below CB [m]
+_K_WEIGHT = 31  # m g = buoyancy [N]
+_K_KP = 32  # depth-keeping stiffness [N/m]
+_K_KD = 33  # depth-keeping damping [N s/m]
+_K_ALTITUDE = 34  # depth-keeping set point, world z of the CG [m]
+_K_DEPTH_MAX = 35  # saturation of the depth-keeping force [N]
+_K_N_MAX = 36  # largest shaft speed [rev/s]
+_K_FIN_MAX = 37  # fin swing limit [rad]
+_K_FADE = 38  # 6 entries: fade rate of each linear damping term [s/m], same order as _K_DAMP
+_K_PROP_MEAN = 44  # shaft lag, mean over a step of the remaining gap: (T_n / dt) a
+_K_FIN_MEAN = 45  # fin servo lag, the same: (T_delta / dt) a
+_N_CONSTANTS = 46
 
 ACTUATOR_FIELDS: tuple[str, ...] = (
     "shaft_speed",  # propeller speed [rev/s], signed
@@ -80,8 +87,12 @@ ACTUATOR_FIELDS: tuple[str, ...] = (
     "current_x",  # water velocity, world frame [m/s]
     "current_y",
     "current_z",
+    *("vx_last", "vy_last", "vz_last"),  # CG velocity over ground at the last physics step,
+    *("wx_last", "wy_last", "wz_last"),  # and angular velocity, world frame (the predictor's)
 )
-"""Layout of a vehicle's actuator/current state vector (float64, 7), as the kernels read it."""
+"""Layout of a vehicle's actuator, current and velocity-history vector (float64, 13), as the
+kernels read and advance it."""
+_N_ACT = len(ACTUATOR_FIELDS)
 
 STATE_FIELDS: tuple[str, ...] = (
     *("x", "y", "z"),  # CG position, world frame [m]
@@ -116,7 +127,11 @@ def vehicle_constants(params: TorpedoParams, pyb_freq: float, altitude: float) -
         ix / (ix + ma[3]), iy / (iy + ma[4]), iz / (iz + ma[5]),
     )  # fmt: skip
     k[_K_DAMP : _K_DAMP + 6] = p.linear_damping
-    k[_K_DM] = ma[1] - ma[0]
+    k[_K_FADE : _K_FADE + 6] = p.linear_damping_fade
+    if p.added_mass_coriolis_forces:  # Kirchhoff: M_t (w x v) - w x (M_t v)
+        k[_K_CA : _K_CA + 3] = (ma[1] - ma[0], ma[1] - ma[0], ma[2] - ma[0])
+    else:  # Fossen's remus100.py: M_A (w x v) + his kept roll terms, see `_loads`
+        k[_K_CA : _K_CA + 3] = (-ma[0], ma[1], ma[2])
     k[_K_SURGE] = 0.5 * p.rho * p.hull_drag_area
     k[_K_CROSS] = 0.5 * p.rho * p.cross_flow_cd * p.diameter
     k[_K_HALF] = 0.5 * p.length
@@ -126,6 +141,8 @@ def vehicle_constants(params: TorpedoParams, pyb_freq: float, altitude: float) -
     k[_K_FIN_X] = p.fin_x
     k[_K_FIN_ALPHA] = 1.0 - math.exp(-dt / p.fin_time_constant)
     k[_K_PROP_ALPHA] = 1.0 - math.exp(-dt / p.prop_time_constant)
+    k[_K_PROP_MEAN] = p.prop_time_constant / dt * k[_K_PROP_ALPHA]
+    k[_K_FIN_MEAN] = p.fin_time_constant / dt * k[_K_FIN_ALPHA]
     k[_K_THRUST] = p.rho * p.prop_diameter**4 * (1.0 - p.thrust_deduction)
     k[_K_WAKE] = 1.0 - p.wake_fraction
     k[_K_PROP_D] = p.prop_diameter
@@ -205,20 +222,38 @@ def _loads(
     lx: float, ly: float, lz: float,
     ax: float, ay: float, az: float,
 ) -> tuple[float, float, float, float, float, float]:  # fmt: skip
-    """Advance the actuator lags by one physics step, then return the total force and torque
-    on the CG, world frame [N, N m] (fx, fy, fz, tx, ty, tz).
+    """The total force and torque on the CG over the next physics step, world frame [N, N m]
+    (fx, fy, fz, tx, ty, tz); advances the actuator lags and the velocity history in ``act``.
+
+    The loads are second-order accurate in the step ``dt``. Bullet integrates semi-implicitly
+    (``v += dt a``, then ``x += dt v``), so the position and attitude it reports are at the
+    step's start ``t`` and the velocities are the mean over the step before, i.e. at
+    ``t - dt/2``. The loads are evaluated at ``t``: with the attitude as given, the velocities
+    extrapolated half a step (``1.5 v - 0.5 v_last``), and each actuator lag at its exact
+    mean over the coming step. First-order loads (at the velocities as given) put a 100 s
+    random trajectory at 20 Hz 0.4-2.3 m off the converged one; these put it 4-23 cm off
+    (``bench/auv_physics.py``).
 
     :param k: the constants of :func:`vehicle_constants`.
-    :param act: the vehicle's actuator state (:data:`ACTUATOR_FIELDS`), updated in place.
+    :param act: the vehicle's state vector (:data:`ACTUATOR_FIELDS`, 13), updated in place.
     :param z: world height of the CG [m].
     :param qx: ``qx, qy, qz, qw``: body-to-world quaternion.
     :param lx: ``lx, ly, lz``: CG velocity over ground, world frame [m/s].
     :param ax: ``ax, ay, az``: angular velocity, world frame [rad/s].
     """
-    n = act[0] + k[_K_PROP_ALPHA] * (act[2] - act[0])
-    delta = act[1] + k[_K_FIN_ALPHA] * (act[3] - act[1])
-    act[0] = n
-    act[1] = delta
+    # Actuator lags, exact over the step: the state moves a fraction a of the gap to the
+    # command; the loads see the mean over the step, command - (T / dt) a gap.
+    shaft, rudder = act[0], act[1]
+    act[0] = shaft + k[_K_PROP_ALPHA] * (act[2] - shaft)
+    act[1] = rudder + k[_K_FIN_ALPHA] * (act[3] - rudder)
+    n = act[2] + k[_K_PROP_MEAN] * (shaft - act[2])
+    delta = act[3] + k[_K_FIN_MEAN] * (rudder - act[3])
+    # Velocities at the step's start, from the last two (at t - dt/2 and t - 3 dt/2).
+    last_lx, last_ly, last_lz = act[7], act[8], act[9]
+    last_ax, last_ay, last_az = act[10], act[11], act[12]
+    act[7], act[8], act[9], act[10], act[11], act[12] = lx, ly, lz, ax, ay, az
+    lx, ly, lz = 1.5 * lx - 0.5 * last_lx, 1.5 * ly - 0.5 * last_ly, 1.5 * lz - 0.5 * last_lz
+    ax, ay, az = 1.5 * ax - 0.5 * last_ax, 1.5 * ay - 0.5 * last_ay, 1.5 * az - 0.5 * last_az
     # Body-to-world rotation matrix R (columns: body axes in world coordinates).
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qz * qw)
@@ -239,15 +274,14 @@ def _loads(
     r = r02 * ax + r12 * ay + r22 * az
     speed = math.sqrt(u * u + v * v + w * w)
 
-    # Hull damping about the CB: linear (surge, sway, yaw fade as exp(-3 U_r), as in Fossen,
-    # where drag and lift dominate at speed) ...
-    fade = math.exp(-3.0 * speed)
-    fx = -k[_K_DAMP] * fade * u - k[_K_SURGE] * abs(u) * u
-    fy = -k[_K_DAMP + 1] * fade * v
-    fz = -k[_K_DAMP + 2] * w
-    mx = -k[_K_DAMP + 3] * p
-    my = -k[_K_DAMP + 4] * q
-    mz = -k[_K_DAMP + 5] * fade * r
+    # Hull damping about the CB: linear, term i faded by exp(-k_i U_r) (Fossen fades surge
+    # and sway, where quadratic drag and lift take over at speed) ...
+    fx = -k[_K_DAMP] * math.exp(-k[_K_FADE] * speed) * u - k[_K_SURGE] * abs(u) * u
+    fy = -k[_K_DAMP + 1] * math.exp(-k[_K_FADE + 1] * speed) * v
+    fz = -k[_K_DAMP + 2] * math.exp(-k[_K_FADE + 2] * speed) * w
+    mx = -k[_K_DAMP + 3] * math.exp(-k[_K_FADE + 3] * speed) * p
+    my = -k[_K_DAMP + 4] * math.exp(-k[_K_FADE + 4] * speed) * q
+    mz = -k[_K_DAMP + 5] * math.exp(-k[_K_FADE + 5] * speed) * r
     # ... and cross-flow drag integrated along the hull (local velocities v + x r, w - x q).
     k_cross = k[_K_CROSS]
     s0, s1 = _cross_flow(v, r, k[_K_HALF])
@@ -257,12 +291,17 @@ def _loads(
     fz -= k_cross * s0
     my += k_cross * s1
 
-    # Rudder (vertical fins) at x_f, in the surge flow as in Fossen: side force
-    # -q_f C_L(delta) along body y (positive delta pushes the stern to port, turning right),
-    # drag q_f C_L(delta) |delta| along -x, q_f = 1/2 rho A u|u| (reversed astern). Lift of a
-    # low-aspect-ratio fin, C_L = a delta + c delta |delta|, holds over the 45 deg swing where
-    # Fossen's linear a delta holds to about 15 deg. The stern planes stay at 0 deg, so they
-    # add no load; fin damping is in the hull terms.
+    # Rudder (vertical fins) at x_f: side force q_f C_L(delta) along body y (positive delta
+    # pushes the stern to port, turning right; Fossen's -q C_L delta with his y to starboard),
+    # drag q_f C_L(delta) |delta| along -x (Fossen's q C_L delta^2). As in Fossen, the fins take
+    # the deflection delta as their angle of attack: the inflow angle at the fins,
+    # atan((v + x_f r) / u), from sway and yaw rate, is ignored (26 deg in the steady 45 deg
+    # turn, which is therefore tighter). The dynamic pressure is q_f = 1/2 rho A u|u| on the
+    # surge speed through the water (ours: Fossen's U_rh^2 = u^2 + v^2 has no sign, so the
+    # fins would not reverse astern). Lift of a low-aspect-ratio fin (ours),
+    # C_L = a delta + c delta |delta|, holds over the 45 deg swing where Fossen's linear
+    # a delta holds to about 15 deg. The stern planes stay at 0 deg, so they add no load; fin
+    # damping is in the hull terms.
     if delta != 0.0:
         cl = k[_K_FIN_SLOPE] * delta + k[_K_FIN_CROSS] * delta * abs(delta)
         q_fin = k[_K_FIN] * u * abs(u)
@@ -293,13 +332,20 @@ def _loads(
     fy += r21 * fz_world
     fz += r22 * fz_world
 
-    # Added mass. PyBullet integrates m (dv/dt + w x v) = F; the vehicle obeys
-    # M_t dv_r/dt + w x (M_t v_r) = F (Fossen's C_A without the Munk moment, which he
-    # zeroes). Adding M_t (w x v_r) - w x (M_t v_r) and scaling by m / M_t gives that.
-    dm = k[_K_DM]  # m_a,y - m_a,x (= m_a,z - m_a,x)
-    fx += dm * (r * v - q * w)
-    fy += dm * r * u
-    fz -= dm * q * u
+    # Added mass, translational. PyBullet integrates m (dv/dt + w x v) = F_pb (body frame,
+    # v = v_r: the current is constant in the world). For a vehicle M_t dv_r/dt + C v_r = F,
+    # F_pb = m M_t^-1 (F + M_t (w x v_r) - C v_r): the terms below, then the m / M_t scaling.
+    # - Ours (added_mass_coriolis_forces): Kirchhoff's C v_r = w x (M_t v_r), whose added-mass
+    #   part is the force half of Fossen's C_A; its moment half, the Munk moment, is left out.
+    #   Terms: (M_t (w x v_r) - w x (M_t v_r)) = (c (r v - q w), c r u, -c q u), c = m_a,y - m_a,x.
+    # - Fossen's remus100.py zeroes the force half with the Munk moment (CA[0][4], CA[0][5],
+    #   CA[1][5], CA[2][4], l.325-334), leaving C v_r = m (w x v_r) + the roll entries
+    #   CA[1][3] p = -m_a,z w p and CA[2][3] p = m_a,y v p; the terms are then
+    #   (-m_a,x (r v - q w), m_a,y r u, -m_a,z q u) (with m_a,y = m_a,z).
+    ca = _K_CA
+    fx += k[ca] * (r * v - q * w)
+    fy += k[ca + 1] * r * u
+    fz -= k[ca + 2] * q * u
     fx, fy, fz = fx * k[_K_SCALE], fy * k[_K_SCALE + 1], fz * k[_K_SCALE + 2]
     mx, my, mz = mx * k[_K_SCALE + 3], my * k[_K_SCALE + 4], mz * k[_K_SCALE + 5]
     return (
@@ -322,7 +368,11 @@ def substep_loads(
     ang: tuple[float, float, float],
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """:func:`_loads` of one vehicle from PyBullet's tuples: ``(force, torque)``, world frame
-    [N, N m]; advances the actuator lags in ``act`` (7,)."""
+    [N, N m]; advances ``act`` (13,) (:data:`ACTUATOR_FIELDS`).
+
+    :raises ValueError: ``act`` is not 13 long."""
+    if act.shape[0] != _N_ACT:
+        raise ValueError("act must have the 13 entries of ACTUATOR_FIELDS")
     f = _loads(k, act, pos[2], orn[0], orn[1], orn[2], orn[3], *lin, *ang)
     return (f[0], f[1], f[2]), (f[3], f[4], f[5])
 
@@ -338,12 +388,19 @@ def fleet_loads(
 ) -> None:
     """:func:`_loads` of the vehicles ``index`` (M,) of a fleet, in one call.
 
-    :param act: (N, 7) actuator states of the whole fleet; rows ``index`` are advanced.
+    :param act: (N, 13) state vectors (:data:`ACTUATOR_FIELDS`) of the whole fleet; rows
+        ``index`` are advanced.
     :param state: (M, 13) rigid-body states (:data:`STATE_FIELDS`) of those vehicles, in the
         order of ``index``.
     :param force: (M, 3) output, world frame [N].
     :param torque: (M, 3) output, world frame [N m].
+    :raises ValueError: ``act`` does not have 13 columns, or ``state`` is shorter than
+        ``index``.
     """
+    if act.shape[1] != _N_ACT:
+        raise ValueError("act must have the 13 columns of ACTUATOR_FIELDS")
+    if state.shape[0] < index.shape[0]:
+        raise ValueError("state needs one row per index")
     for j in range(index.shape[0]):
         s = state[j]
         f = _loads(
@@ -399,16 +456,28 @@ def _create_body(
 
 
 def _place(
-    client: BulletClient, body: int, position: Sequence[float], altitude: float, heading: float
+    client: BulletClient,
+    body: int,
+    act: np.ndarray,
+    position: Sequence[float],
+    altitude: float,
+    heading: float,
 ) -> None:
-    """Put ``body`` at rest, level, at ``position`` (world x, y [m]) and ``altitude`` [m],
-    heading ``heading`` [rad] counter-clockwise from world +x."""
+    """Put ``body`` level at ``position`` (world x, y [m]) and ``altitude`` [m], heading
+    ``heading`` [rad] counter-clockwise from world +x, moving with the water: its velocity
+    over ground is the horizontal part of the current in ``act`` (world frame), with no
+    rotation. In its state vector ``act`` (13,), the actuators come to rest and the velocity
+    history becomes that velocity."""
+    velocity = (float(act[4]), float(act[5]), 0.0)
     client.resetBasePositionAndOrientation(
         body,
         (float(position[0]), float(position[1]), float(altitude)),
         pybullet.getQuaternionFromEuler((0.0, 0.0, float(heading))),
     )
-    client.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    client.resetBaseVelocity(body, velocity, (0.0, 0.0, 0.0))
+    act[0:2] = 0.0
+    act[7:10] = velocity
+    act[10:13] = 0.0
 
 
 class TorpedoAUV:
@@ -438,22 +507,24 @@ class TorpedoAUV:
         _setup_world(client, self.dt)
         self.body = _create_body(client, params, (0.0, 0.0, self.altitude), visual)
         self.actuators = np.zeros(len(ACTUATOR_FIELDS))
-        """(7,) actuator and current state (:data:`ACTUATOR_FIELDS`), read by the kernel."""
+        """(13,) actuator, current and velocity-history state (:data:`ACTUATOR_FIELDS`),
+        read and advanced by the kernel."""
         self.reset((0.0, 0.0), 0.0)
 
     # ------------------------------------------------------------------------------------
     def reset(self, position_xy: tuple[float, float], heading: float) -> None:
-        """Place the vehicle at rest, level, at ``position_xy`` (world, m) and ``heading``
-        (rad, counter-clockwise from world +x), with actuators at rest."""
-        _place(self.client, self.body, position_xy, self.altitude, heading)
-        self.actuators[0:2] = 0.0
+        """Place the vehicle level at ``position_xy`` (world, m) and ``heading`` (rad,
+        counter-clockwise from world +x), moving with the water (velocity over ground = the
+        horizontal part of :attr:`current`, set it first), not rotating, actuators at rest."""
+        _place(self.client, self.body, self.actuators, position_xy, self.altitude, heading)
 
     def command(self, thrust_fraction: float, rudder_deg: float) -> None:
         """Set actuator commands held until the next call (see :func:`actuator_command`)."""
         self.actuators[2:4] = actuator_command(self.constants, thrust_fraction, rudder_deg)
 
     def set_current(self, current: tuple[float, float, float]) -> None:
-        """Set the water velocity, world frame [m/s], constant until changed."""
+        """Set the water velocity, world frame [m/s], constant until changed. The loads see
+        it at once; the vehicle starts moving with it at the next :meth:`reset`."""
         self.actuators[4:7] = (float(current[0]), float(current[1]), float(current[2]))
 
     @property
@@ -556,7 +627,7 @@ class TorpedoFleet:
             for x, y in self.origins.tolist()
         ]
         self.actuators = np.zeros((n, len(ACTUATOR_FIELDS)))
-        """(N, 7) actuator and current states (:data:`ACTUATOR_FIELDS`)."""
+        """(N, 13) actuator, current and velocity-history states (:data:`ACTUATOR_FIELDS`)."""
         self.state = np.zeros((n, len(STATE_FIELDS)))
         """(N, 13) rigid-body states (:data:`STATE_FIELDS`) of the last :meth:`read`."""
         self._asleep = np.zeros(n, dtype=bool)
@@ -568,15 +639,16 @@ class TorpedoFleet:
         return len(self.bodies)
 
     def reset(self, i: int, position_xy: Sequence[float], heading: float) -> None:
-        """Place vehicle ``i`` at rest, level, at ``position_xy`` (world, m) and ``heading``
-        (rad), actuators at rest. Call :meth:`read` before the next :meth:`advance`.
+        """Place vehicle ``i`` level at ``position_xy`` (world, m) and ``heading`` (rad),
+        moving with the water (velocity over ground = the horizontal part of its current in
+        :attr:`actuators`, set it first), not rotating, actuators at rest. Call :meth:`read`
+        before the next :meth:`advance`.
 
         :raises RuntimeError: the vehicle is frozen (:meth:`wake` it first).
         """
         if self._asleep[i]:
             raise RuntimeError(f"vehicle {i} is frozen: wake() the fleet before reset()")
-        _place(self.client, self.bodies[i], position_xy, self.altitude, heading)
-        self.actuators[i, 0:2] = 0.0
+        _place(self.client, self.bodies[i], self.actuators[i], position_xy, self.altitude, heading)
 
     def freeze(self, i: int) -> None:
         """Stop vehicle ``i`` and put its body to sleep, so the world's steps skip it (it

@@ -48,8 +48,25 @@ class TorpedoParams:
     """Diagonal added mass [kg, kg, kg, kg m^2, kg m^2, kg m^2] (Lamb's k-factors, l.163-181).
     Applied by scaling each body-frame force/torque component by m / (m + m_a)."""
     linear_damping: tuple[float, ...] = field(default=_diag(1.59, 3.02, 3.02, 0.59, 10.8, 7.45))
-    """Diagonal linear damping [N s/m, ..., N m s/rad] (l.202-350). The surge, sway and yaw
-    terms fade with speed as exp(-3 U_r), as in Fossen."""
+    """Diagonal linear damping [N s/m, ..., N m s/rad] (l.202-350): M_ii / T_i in surge, sway,
+    heave (T = 20 s) and yaw (T_yaw = 1 s), 2 zeta omega M_ii in roll and pitch."""
+    linear_damping_fade: tuple[float, ...] = field(default=_diag(3.0, 3.0, 0.0, 0.0, 0.0, 3.0))
+    """Fade rate k_i of each linear damping term [s/m]: term i is multiplied by exp(-k_i U_r),
+    U_r the speed through the water. Fossen fades surge and sway with k = 3 s/m, where
+    quadratic drag and lift take over at speed (l.339-350). *ours*: yaw fades alike (Fossen
+    keeps his 1 s yaw time constant at every speed): at speed the cross-flow integral damps
+    the yaw (10 N m in the steady 45 deg turn, against 2.6 N m from the unfaded linear term),
+    and the model lacks the hull's destabilising yaw moments (Munk moment, hull lift) that
+    would offset a second damping term. It makes the 45 deg turn 19 % tighter (7.8 m instead of
+    9.5 m); ``(3, 3, 0, 0, 0, 0)`` gives Fossen's damping. See ``docs/design.md``."""
+    added_mass_coriolis_forces: bool = True
+    """*ours*: keep the translational added-mass Coriolis forces, the force half of Fossen's
+    C_A (Kirchhoff's ``w x (M_A v_r)``, with v_r the velocity through the water). Fossen's
+    remus100.py zeroes them together with the Munk moment, their moment half (l.325-334);
+    ``False`` does as he does. We keep them: they are the ideal-flow inertia of the added mass
+    as the hull turns, and they carry no moment, so they cannot cause the yaw instability for
+    which Fossen drops the Munk moment (which we drop too). They slow the 45 deg turn by 4 %
+    and tighten it by 1 % (``bench/auv_physics.py``)."""
     hull_drag_area: float = 0.0119
     """C_D0 * S of the hull in surge [m^2]: Cd 0.42 on the frontal area = 0.056 * 0.213 m^2
     (l.144-148); 9.5 N at 1.25 m/s."""
@@ -92,8 +109,12 @@ class TorpedoParams:
     """Thrust deduction factor t: effective thrust (1 - t) * T (l.283-319)."""
     reverse_thrust_factor: float = 0.5
     """*ours*: reverse thrust is this fraction of forward thrust at the same shaft speed and
-    advance ratio. Fossen's reverse model is symmetric, which makes the vehicle faster astern
-    than ahead; a real propeller loses roughly half its thrust in reverse."""
+    advance ratio (K_T(J) with J from the astern speed). Fossen's reverse thrust keeps the
+    bollard K_T0 at every speed (l.316-318), which makes the vehicle faster astern than ahead;
+    a real propeller loses roughly half its thrust in reverse. With the same hull drag both
+    ways (Fossen's one C_D0), 50 % astern thrust makes 1.46 m/s, 81 % of the 1.81 m/s ahead:
+    not the 71 % of half the thrust, as astern runs at a lower advance ratio. There is no
+    astern drag coefficient for this hull to de-rate it further."""
 
     # --- depth keeping (part of the vehicle, not of the policy) ------------------------------
     depth_natural_freq: float = 2.0

@@ -13,7 +13,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonito
 import reef_sb3
 from reef_sb3 import DDQN, ReefAUVVecEnv, VecContextObservation
 from reef_sb3.envs import ReefAUVEnv
-from reef_sb3.envs.torpedo import fleet_loads, substep_loads, vehicle_constants
+from reef_sb3.envs.torpedo import (
+    ACTUATOR_FIELDS,
+    fleet_loads,
+    substep_loads,
+    vehicle_constants,
+)
 from reef_sb3.envs.torpedo_params import TorpedoParams
 from reef_sb3.tasks import Task, task_set
 from reef_sb3.vec_env import ExactVecMonitor, make_task_vec_env, seed_each
@@ -116,9 +121,11 @@ def test_scalar_and_fleet_load_kernels_agree_bitwise():
     m = 16
     state = rng.normal(size=(m, 13))
     state[:, 3:7] /= np.linalg.norm(state[:, 3:7], axis=1, keepdims=True)
-    act = rng.normal(size=(m, 7)) * [20, 0.5, 20, 0.5, 0.5, 0.5, 0.1]
-    act[::4, 1] = 0.0  # rudder at zero and shaft at rest take their own branches
-    act[1::4, 0] = 0.0
+    act = rng.normal(size=(m, len(ACTUATOR_FIELDS)))  # the velocity history too
+    act[:, :7] *= [20, 0.5, 20, 0.5, 0.5, 0.5, 0.1]
+    # Rudder and shaft at rest (state and command) take their own branches.
+    act[::4, 1] = act[::4, 3] = 0.0
+    act[1::4, 0] = act[1::4, 2] = 0.0
     act_fleet, act_single = act.copy(), act.copy()
     force, torque = np.zeros((m, 3)), np.zeros((m, 3))
     fleet_loads(k, act_fleet, np.arange(m), state, force, torque)
@@ -128,6 +135,19 @@ def test_scalar_and_fleet_load_kernels_agree_bitwise():
                              tuple(s[10:13]))  # fmt: skip
         assert f == tuple(force[j]) and t == tuple(torque[j])
     np.testing.assert_array_equal(act_fleet, act_single)  # the actuator lags advanced alike
+
+
+def test_each_vehicle_starts_moving_with_its_water_and_a_cross_current_does_not_roll_it():
+    contexts = CONTEXTS.copy()
+    contexts[0, :3] = (0.0, 2.0, 0.0)  # across the hull (heading east)
+    vec = ReefAUVVecEnv(N, tasks=list(contexts), seed=0)
+    obs = vec.reset()
+    np.testing.assert_allclose(obs[:, 4:6], contexts[:, :2])  # velocity over ground
+    for _ in range(10):  # 5 s
+        vec.step(np.full(N, 4))  # no-op
+        rolls = [pybullet.getEulerFromQuaternion(q)[0] for q in vec.fleet.state[:, 3:7]]
+        assert np.degrees(np.abs(rolls)).max() < 2.0
+    vec.close()
 
 
 def test_frozen_sub_envs_are_not_simulated_until_reset():

@@ -9,8 +9,10 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import reef_sb3  # noqa: F401  (registers the envs)
+from reef_sb3 import ReefAUVVecEnv
 from reef_sb3.envs import ReefAUVEnv
-from reef_sb3.tasks import task_set
+from reef_sb3.envs.reef_auv import MAX_CURRENT, MAX_VERTICAL_CURRENT
+from reef_sb3.tasks import Task, TaskSet, task_set
 
 FORWARD, RIGHT, LEFT, BACKWARD, NO_OP = range(5)
 RED_ONLY = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -170,6 +172,9 @@ def test_reset_option_changes_the_context_and_the_current():
         ((0, 0, 0, 0, 0, 0, 0), "no organism type of interest"),
         ((0, 0, 0, 0.5, 0, 0, 0), "0 or 1"),
         ((9.0, 0, 0, 1, 0, 0, 0), "exceeds"),
+        ((0, -5.5, 0, 1, 0, 0, 0), "exceeds"),
+        ((0, 0, 0.6, 1, 0, 0, 0), r"vertical current c_z = 0.6 m/s exceeds \+-0.5 m/s"),
+        ((0, 0, -2.0, 1, 0, 0, 0), "depth keeping holds"),
     ],
 )
 def test_bad_contexts_are_rejected_with_a_clear_error(context, message):
@@ -179,6 +184,48 @@ def test_bad_contexts_are_rejected_with_a_clear_error(context, message):
     with pytest.raises(ValueError, match=message):
         env.reset(options={"context": context})
     env.close()
+
+
+def test_the_context_space_bounds_the_currents_as_the_checks_do():
+    env = ReefAUVEnv()
+    high = (MAX_CURRENT, MAX_CURRENT, MAX_VERTICAL_CURRENT, 1, 1, 1, 1)
+    np.testing.assert_array_equal(env.context_space.high, np.float32(high))
+    np.testing.assert_array_equal(env.context_space.low[:3], np.float32(high[:3]) * -1)
+    ReefAUVEnv(context=(0, 0, MAX_VERTICAL_CURRENT, 1, 0, 0, 0)).close()  # the limit holds
+    env.close()
+
+
+class UpwellingSampler:
+    """A task sampler whose draws carry a vertical current the vehicle cannot hold."""
+
+    def sample(self, rng: np.random.Generator) -> Task:
+        return Task("upwelling/red", (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0))
+
+
+def test_bad_vertical_currents_in_task_sets_and_samplers_are_rejected():
+    bad = TaskSet("bad", [Task("none/red", RED_ONLY), Task("up/red", (0, 0, 0.8, 1, 0, 0, 0))])
+    for make in (lambda: ReefAUVEnv(tasks=bad), lambda: ReefAUVVecEnv(2, tasks=bad)):
+        with pytest.raises(ValueError, match=r"task 'up/red'.*vertical current"):
+            make()  # at construction, before any episode draws it
+    with pytest.raises(ValueError, match=r"task 'up/red'.*vertical current"):
+        ReefAUVEnv(tasks={"none/red": RED_ONLY, "up/red": (0, 0, 0.8, 1, 0, 0, 0)})
+    with pytest.raises(ValueError, match=r"tasks\[1\].*vertical current"):
+        ReefAUVVecEnv(2, tasks=[RED_ONLY, (0, 0, -0.8, 1, 0, 0, 0)])
+    with pytest.raises(ValueError, match="vertical current"):
+        ReefAUVVecEnv(2, context=(0, 0, 0.8, 1, 0, 0, 0))
+    env = ReefAUVEnv(tasks=UpwellingSampler())  # a sampler's draws are checked as drawn
+    with pytest.raises(ValueError, match="vertical current c_z = 1 m/s"):
+        env.reset(seed=0)
+    env.close()
+    vec = ReefAUVVecEnv(2, tasks=UpwellingSampler())
+    with pytest.raises(ValueError, match="vertical current"):
+        vec.reset()
+    vec.close()
+    vec = ReefAUVVecEnv(2, seed=0)
+    vec.set_options({"context": (0, 0, 0.8, 1, 0, 0, 0)})
+    with pytest.raises(ValueError, match="vertical current"):
+        vec.reset()
+    vec.close()
 
 
 @pytest.mark.parametrize("action", [5, -1, 2.5, "forward", np.array([0, 1])])
