@@ -13,10 +13,13 @@ from stable_baselines3.common.logger import KVWriter, Logger
 import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3.ddqn import DDQN
 from reef_sb3.evaluation import (
+    EPISODE_SEEDING,
     FORMAT_VERSION,
+    LEGACY_EPISODE_SEEDING,
     MultiTaskEvalCallback,
     MultiTaskEvaluator,
     ResultsWriter,
+    episode_seeds,
     iqm,
     load_results,
     tag_name,
@@ -152,23 +155,30 @@ def test_logger_keys_per_task_and_per_split():
 
 def test_same_seed_gives_the_same_episodes_every_call():
     def observations(evaluator: MultiTaskEvaluator) -> np.ndarray:
+        """(tasks, episodes, steps, obs) observations of an evaluation that turns left: by
+        default one round (episode e of every task) at a time, 100 steps each."""
         policy = RecordingPolicy()
         last = evaluator.last_timestep
         evaluator.evaluate(policy, timesteps=0 if last is None else last + 1)
-        return np.concatenate(policy.seen)
+        seen = np.stack(policy.seen)  # (rounds * 100, tasks, obs)
+        return seen.reshape(2, 100, 2, -1).transpose(2, 0, 1, 3)
 
     kwargs = {"n_eval_episodes": 2}
     first = MultiTaskEvaluator("ReefGrid-Random-v0", TEST, seed=3, **kwargs)
     a = observations(first)
     b = observations(MultiTaskEvaluator("ReefGrid-Random-v0", TEST, seed=3, **kwargs))
     np.testing.assert_array_equal(a, b)
-    # reseeded before each call: a second evaluation with the same evaluator plays them again
+    # every evaluation plays the same episodes again
     np.testing.assert_array_equal(a, observations(first))
     c = observations(MultiTaskEvaluator("ReefGrid-Random-v0", TEST, seed=4, **kwargs))
-    assert a.shape == c.shape == (2 * 2 * 100, 353)
+    assert a.shape == c.shape == (2, 2, 100, 353)
     assert not np.array_equal(a, c)
-    # and the two episodes of one task are different random layouts
-    assert not np.array_equal(a[:100], a[100:200])
+    # the two episodes of one task are different random layouts, and so are two tasks' first
+    # episodes (each (task, episode) has its own seed)
+    assert not np.array_equal(a[0, 0, :, :-6], a[0, 1, :, :-6])
+    assert not np.array_equal(a[0, 0, :, :-6], a[1, 0, :, :-6])
+    # the seeds are the documented ones, and tasks with these names get them in any set
+    np.testing.assert_array_equal(first.episode_seeds, episode_seeds(3, ["blue", "purple"], 2))
 
 
 def test_evaluator_rejects_bad_arguments(tmp_path):
@@ -223,11 +233,14 @@ def test_results_file_format_and_helpers(tmp_path):
     with np.load(path) as raw:  # no pickle needed
         assert set(raw.files) == {
             "format_version", "timesteps", "returns", "successes", "lengths", "wall_time",
-            "task_names", "task_sets", "contexts", "seed", "eval_seed", "method", "env_id",
+            "task_names", "task_sets", "contexts", "seed", "eval_seed", "episode_seeding",
+            "method", "env_id",
         }  # fmt: skip
         assert raw["returns"].dtype == np.float64 and raw["successes"].dtype == bool
+        assert str(raw["episode_seeding"]) == EPISODE_SEEDING
     res = load_results(path)
-    assert res.format_version == FORMAT_VERSION
+    assert res.format_version == FORMAT_VERSION == 2
+    assert res.episode_seeding == EPISODE_SEEDING
     assert (res.n_evals, res.n_tasks, res.n_episodes) == (2, 3, 2)
     assert res.timesteps.tolist() == [0, 50]
     assert res.task_names.tolist() == NAMES and res.task_sets.tolist() == SETS
@@ -273,10 +286,28 @@ def test_appending_keeps_earlier_rows_and_checks_the_setup(tmp_path):
         resumed.append(200, *row(4.0))
     assert load_results(path).n_evals == 3  # the failed appends wrote nothing
 
+    with pytest.raises(ValueError, match="episode_seeding"):
+        make_writer(path, resume=True, episode_seeding=LEGACY_EPISODE_SEEDING)
+
     replaced = make_writer(path, overwrite=True)
     assert load_results(path).n_evals == 3  # replaced only at the first append
     replaced.append(5, *row(9.0))
     assert load_results(path).timesteps.tolist() == [5]
+
+
+def test_format_1_files_load_and_refuse_to_be_resumed(tmp_path):
+    path = tmp_path / "results.npz"
+    make_writer(path).append(0, *row(1.0))
+    with np.load(path) as raw:  # a format 1 file: no episode_seeding key
+        arrays = {k: raw[k] for k in raw.files if k != "episode_seeding"}
+    arrays["format_version"] = np.asarray(1)
+    np.savez(path, **arrays)
+    old = load_results(path)
+    assert (old.format_version, old.episode_seeding) == (1, LEGACY_EPISODE_SEEDING)
+    np.testing.assert_array_equal(old.returns[0], row(1.0)[0])
+    # its episodes were seeded another way: appending today's would mix two protocols
+    with pytest.raises(ValueError, match="episode_seeding"):
+        make_writer(path, resume=True)
 
 
 # --------------------------------------------------------------------------------------------

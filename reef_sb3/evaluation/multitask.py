@@ -1,12 +1,15 @@
 """Evaluate a policy on every task of a train and a test set, log it, and keep the results.
 
 - :class:`MultiTaskEvaluator` -- works with anything that has SB3's ``predict`` (a ``DDQN``, a
-  ``MixtureOfExperts``, a scripted policy): one cached, seeded eval env per task, SB3's
-  ``evaluate_policy`` on each, per-task means and per-split IQM, optional SB3 ``Logger``
-  output and an appended results file (:mod:`reef_sb3.evaluation.results`).
+  ``MixtureOfExperts``, a scripted policy): plays all tasks x episodes together in vectorised
+  envs (at most ``batch_size`` episodes at once, one batched ``predict`` per step for the
+  episodes still running), each episode from its own seed (:mod:`reef_sb3.evaluation.seeding`),
+  so the results do not depend on the batch size; per-task means and per-split IQM, optional
+  SB3 ``Logger`` output and an appended results file (:mod:`reef_sb3.evaluation.results`).
 - :class:`MultiTaskEvalCallback` -- the evaluator as an SB3 callback (like ``EvalCallback``):
-  every ``eval_freq`` calls, and once at the start, it evaluates ``self.model`` and logs to
-  the model's logger (so ``tensorboard_log=`` runs show the curves).
+  every ``eval_freq`` steps, and once at the start, it evaluates ``self.model`` and logs to
+  the model's logger (so ``tensorboard_log=`` runs show the curves). Under ``reef-train`` it
+  builds its eval envs like the run's training env (:meth:`MultiTaskEvalCallback.use_training_env`).
 
 TensorBoard / logger keys, with ``<split>`` = ``train`` or ``test`` and ``<task>`` the task
 name with ``/`` replaced by ``-`` and whitespace by ``_`` (``north/red`` -> ``north-red``),
@@ -23,31 +26,43 @@ The logger is dumped at step ``timesteps`` after each evaluation.
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.callbacks import BaseCallback, EventCallback
-from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.type_aliases import PolicyPredictor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import VecEnv
 
+from reef_sb3.evaluation.episodes import SingleEpisodeVecEnv, play_episodes
 from reef_sb3.evaluation.results import ResultsWriter, RunResults, iqm
+from reef_sb3.evaluation.seeding import EPISODE_SEEDING, episode_seeds
 from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
 from reef_sb3.wrappers import ContextObservation
 
-__all__ = ["MultiTaskEvalCallback", "MultiTaskEvaluator", "tag_name"]
+__all__ = ["MultiTaskEvalCallback", "MultiTaskEvaluator", "tag_name", "wrapper_of"]
 
 TaskSetLike = TaskSet | str | os.PathLike | Sequence[Task] | Mapping[str, Sequence[float]]
 """A built-in set name (``"reef_grid/train"``), a YAML path, a :class:`TaskSet`, a list of
 :class:`Task` or a ``{name: context}`` mapping."""
 
 SPLITS: tuple[str, str] = ("train", "test")
+
+ENV_SETTINGS: tuple[str, str, str] = ("env_kwargs", "wrapper", "wrapper_kwargs")
+"""The evaluator arguments that say how its envs are built."""
+
+BATCHED_BATCH_SIZE = 256
+"""Default ``batch_size`` with the batched ``ReefAUV-v0`` env: measured on the paper's protocol
+(37 tasks x 25 episodes), 111 to 370 vehicles per PyBullet world evaluate equally fast, all
+925 in one world about 1.7x slower (a world steps slower per vehicle as it grows, sleeping
+vehicles included)."""
 
 
 def tag_name(task_name: str) -> str:
@@ -79,16 +94,89 @@ def _as_task_set(tasks: TaskSetLike, split: str) -> TaskSet:
     )
 
 
+def _same(a: Any, b: Any) -> bool:
+    """``a == b`` for settings values, arrays included."""
+    try:
+        return bool(a == b)
+    except ValueError:  # arrays: elementwise comparison
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
+def wrapper_of(
+    env_id: str,
+    env_kwargs: Mapping[str, Any] | None,
+    env_wrapper: Callable[[gym.Env], gym.Env] | None,
+) -> tuple[type[gym.Wrapper] | None, dict[str, Any]]:
+    """The wrapper class and its kwargs that ``env_wrapper`` applies (e.g. rl_zoo3's
+    ``env_wrapper`` callable of a run, built from its YAML ``env_wrapper:`` entry).
+
+    ``env_wrapper`` is applied to a probe ``gym.make(env_id, **env_kwargs)``, and what it added
+    is read from the probe's ``spec.additional_wrappers``; SB3's ``Monitor`` layers are left out
+    (the evaluator adds its own).
+
+    :param env_id: the training env id.
+    :param env_kwargs: the training env's ``gym.make`` kwargs.
+    :param env_wrapper: a callable ``env -> wrapped env`` (a wrapper class, rl_zoo3's wrapper
+        function), or None.
+    :return: ``(None, {})`` for no wrapper, else ``(wrapper class, its constructor kwargs)``.
+    :raises TypeError: a wrapper that does not record its constructor arguments
+        (``gymnasium.utils.RecordConstructorArgs``), so that it cannot be rebuilt.
+    :raises ValueError: more than one wrapper (the evaluator rebuilds one).
+    """
+    if env_wrapper is None:
+        return None, {}
+    probe = wrapped = gym.make(env_id, **dict(env_kwargs or {}))
+    own = len(probe.spec.additional_wrappers) if probe.spec is not None else 0
+    try:
+        wrapped = env_wrapper(probe)
+        spec = wrapped.spec
+        added = [] if spec is None else list(spec.additional_wrappers[own:])
+    finally:
+        wrapped.close()
+    layers = [w for w in added if w.entry_point != f"{Monitor.__module__}:{Monitor.__name__}"]
+    for layer in layers:
+        if layer.kwargs is None:
+            raise TypeError(
+                f"the training env wrapper {layer.name} ({layer.entry_point}) does not record its "
+                "constructor arguments (gymnasium.utils.RecordConstructorArgs), so the evaluator "
+                "cannot build its eval envs the same way"
+            )
+    if len(layers) > 1:
+        raise ValueError(
+            "the evaluator builds its eval envs with one wrapper, but the training env has "
+            f"{len(layers)}: {[layer.name for layer in layers]}"
+        )
+    if not layers:
+        return None, {}
+    return load_env_creator(layers[0].entry_point), dict(layers[0].kwargs)
+
+
 class MultiTaskEvaluator:
     """Evaluate a policy on each task of a train set and a test set.
 
-    For every task an eval env ``Monitor(wrapper(gym.make(env_id, context=task.context,
-    **env_kwargs), **wrapper_kwargs))`` is built once (on first use) in a one-env
-    ``DummyVecEnv``. Before each evaluation every env is reseeded with ``seed``, so each call
-    plays the same episodes (and every task the same seeded sequence of layouts / organism
-    fields: tasks differ only by their context). Episodes are played by SB3's
-    ``evaluate_policy(..., return_episode_rewards=True)``; success is ``info["is_success"]``
-    at each episode's end.
+    Each evaluation plays ``n_eval_episodes`` episodes of every task. Episode ``e`` of task
+    ``t`` starts from ``reset(seed=episode_seeds[t, e])``, a seed derived from ``seed``, the
+    task's name and ``e`` (:data:`~reef_sb3.evaluation.seeding.EPISODE_SEEDING`): every
+    evaluation plays the same episodes, and each episode is the same whichever batch it is
+    played in, so with a deterministic policy the results do not depend on ``batch_size``.
+
+    Batches: the episodes are played ``batch_size`` at a time, one sub-env per episode in one
+    vectorised env, with one ``policy.predict`` per step for all the episodes still running
+    (:func:`~reef_sb3.evaluation.episodes.play_episodes`). A batch holds whole *rounds*
+    (episode ``e`` of every task), ``batch_size // n_tasks`` of them; a ``batch_size`` below
+    the number of tasks splits each round into slices of ``batch_size`` tasks. The vectorised
+    envs are built once per distinct batch layout and kept (at most ``max(n_tasks, 2 *
+    batch_size)`` sub-envs in all) until :meth:`close`.
+
+    The eval envs: for ``ReefAUV-v0`` with ``wrapper`` :class:`ContextObservation` (or None)
+    and no ``render_mode``, :func:`reef_sb3.vec_env.make_task_vec_env`, a batch's vehicles in
+    one PyBullet world (``ReefAUVVecEnv``, ``auto_reset=False``: finished episodes are frozen
+    and nearly free); otherwise a :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`
+    of :meth:`make_env`, ``Monitor(wrapper(gym.make(env_id, context=task.context,
+    **env_kwargs), **wrapper_kwargs))``.
+    Returns and lengths are ``info["episode"]`` of SB3's ``Monitor`` (or of
+    :class:`~reef_sb3.vec_env.ExactVecMonitor`, the same arithmetic), success is
+    ``info["is_success"]`` at each episode's end: what SB3's ``evaluate_policy`` reports.
 
     :param env_id: a registered env id that accepts ``context=`` (e.g. ``"ReefGrid-Fixed-v0"``).
     :param train_tasks: the training tasks (see :data:`TaskSetLike`).
@@ -99,7 +187,10 @@ class MultiTaskEvaluator:
         what cDDQN sees); None for the bare env.
     :param wrapper_kwargs: kwargs of ``wrapper``, e.g. ``{"hide_context": True}``.
     :param deterministic: greedy actions (``predict(..., deterministic=True)``).
-    :param seed: seed of the evaluation episodes.
+    :param seed: seed of the evaluation episodes, >= 0.
+    :param batch_size: the most episodes played at once (sub-envs of one vectorised env).
+        None: :data:`BATCHED_BATCH_SIZE` for the batched ``ReefAUV-v0`` env, else ``n_tasks``
+        (one env per task at a time, as much memory as playing task by task).
     :param results_path: the run's ``.npz`` results file, appended after every evaluation; None
         keeps the rows in memory only (:attr:`results`).
     :param method: method name stored in the file (e.g. ``"cddqn"``, ``"moe"``).
@@ -108,6 +199,12 @@ class MultiTaskEvaluator:
     :param overwrite: replace an existing ``results_path``.
     :param verbose: 1 prints one summary line per evaluation.
     :raises FileExistsError: ``results_path`` exists and neither ``resume`` nor ``overwrite``.
+    :raises ValueError: ``env_kwargs`` with ``context``/``tasks``, ``n_eval_episodes`` or
+        ``batch_size`` < 1, a negative ``seed``, an unknown task set, train and test contexts
+        of different lengths, task names that collide as logger tags.
+
+    Attributes: ``episode_seeds`` ((n_tasks, n_eval_episodes) int64, the reset seed of each
+    episode, task order as :attr:`task_names`).
     """
 
     def __init__(
@@ -121,6 +218,7 @@ class MultiTaskEvaluator:
         wrapper_kwargs: dict[str, Any] | None = None,
         deterministic: bool = True,
         seed: int = 0,
+        batch_size: int | None = None,
         results_path: str | os.PathLike[str] | None = None,
         method: str = "cddqn",
         run_seed: int = 0,
@@ -138,11 +236,16 @@ class MultiTaskEvaluator:
                 )
         if int(n_eval_episodes) < 1:
             raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
+        if batch_size is not None and int(batch_size) < 1:
+            raise ValueError(f"batch_size must be >= 1 (or None), got {batch_size}")
+        if int(seed) < 0:
+            raise ValueError(f"seed must be >= 0 (it seeds numpy's SeedSequence), got {seed}")
         self.n_eval_episodes = int(n_eval_episodes)
         self.wrapper = wrapper
         self.wrapper_kwargs = dict(wrapper_kwargs or {})
         self.deterministic = bool(deterministic)
         self.seed = int(seed)
+        self.batch_size = None if batch_size is None else int(batch_size)
         self.verbose = int(verbose)
 
         self.task_sets: dict[str, TaskSet] = {"train": _as_task_set(train_tasks, "train")}
@@ -160,6 +263,7 @@ class MultiTaskEvaluator:
             clashes = sorted({t for t in tags if tags.count(t) > 1})
             if clashes:
                 raise ValueError(f"{split} task names collide as logger tags: {clashes}")
+        self.episode_seeds = episode_seeds(self.seed, self.task_names, self.n_eval_episodes)
 
         self.writer = ResultsWriter(
             results_path,
@@ -173,8 +277,9 @@ class MultiTaskEvaluator:
             eval_seed=self.seed,
             resume=resume,
             overwrite=overwrite,
+            episode_seeding=EPISODE_SEEDING,
         )
-        self._envs: dict[int, DummyVecEnv] = {}
+        self._envs: dict[tuple[int, ...], VecEnv] = {}
         self._warned_no_success = False
 
     def attach_results_file(
@@ -206,6 +311,7 @@ class MultiTaskEvaluator:
             env_id=old.env_id,
             eval_seed=old.eval_seed,
             resume=resume,
+            episode_seeding=old.episode_seeding,
         )
 
     # -- task metadata --------------------------------------------------------------------
@@ -235,6 +341,102 @@ class MultiTaskEvaluator:
         return self.writer.last_timestep
 
     # -- envs -----------------------------------------------------------------------------
+    def use_training_env(
+        self,
+        env_kwargs: Mapping[str, Any] | None,
+        wrapper: Callable[..., gym.Env] | None,
+        wrapper_kwargs: Mapping[str, Any] | None = None,
+        *,
+        given: Collection[str] = ENV_SETTINGS,
+    ) -> None:
+        """Build the eval envs like the training env: its ``env_kwargs`` (less ``tasks`` and
+        ``context``), its wrapper and the wrapper's kwargs.
+
+        The evaluator's own settings named in ``given`` (of :data:`ENV_SETTINGS`) were chosen
+        by the user and are kept where they agree with the training env: the same wrapper,
+        and no key of ``env_kwargs`` or ``wrapper_kwargs`` with a different value (keys the
+        training env does not set stay, e.g. ``render_mode``). Settings not in ``given`` are
+        the training env's. Envs already built are closed.
+
+        :param env_kwargs: the training env's ``gym.make`` kwargs.
+        :param wrapper: the training env's wrapper class (see :func:`wrapper_of`), or None.
+        :param wrapper_kwargs: its constructor kwargs.
+        :param given: which of the evaluator's settings the user gave.
+        :raises ValueError: a given setting disagrees with the training env (named, with both
+            values).
+        """
+        unknown = sorted(set(given) - set(ENV_SETTINGS))
+        if unknown:
+            raise ValueError(f"given names unknown settings {unknown}; valid: {ENV_SETTINGS}")
+        train_env = {
+            k: v for k, v in dict(env_kwargs or {}).items() if k not in ("tasks", "context")
+        }
+        train_wrapper = dict(wrapper_kwargs or {})
+        own_env = self.env_kwargs if "env_kwargs" in given else {}
+        own_wrapper = self.wrapper_kwargs if "wrapper_kwargs" in given else {}
+        problems = [
+            f"env_kwargs[{k!r}] = {own_env[k]!r} but the training env has {train_env[k]!r}"
+            for k in sorted(set(own_env) & set(train_env))
+            if not _same(own_env[k], train_env[k])
+        ]
+        if "wrapper" in given and self.wrapper is not wrapper:
+            problems.append(f"wrapper {self.wrapper!r} but the training env has {wrapper!r}")
+        problems += [
+            f"wrapper_kwargs[{k!r}] = {own_wrapper[k]!r} but the training env has "
+            f"{train_wrapper[k]!r}"
+            for k in sorted(set(own_wrapper) & set(train_wrapper))
+            if not _same(own_wrapper[k], train_wrapper[k])
+        ]
+        merged_wrapper = {**train_wrapper, **own_wrapper}
+        if wrapper is None and merged_wrapper:
+            problems.append(f"wrapper_kwargs {merged_wrapper} but the training env has no wrapper")
+        if problems:
+            raise ValueError(
+                f"the evaluator of {self.env_id} would build its envs unlike the training env: "
+                + "; ".join(problems)
+                + ". Leave these settings out to evaluate on the training env's, or make them "
+                "agree"
+            )
+        self.close()
+        self.env_kwargs = {**train_env, **own_env}
+        self.wrapper = wrapper
+        self.wrapper_kwargs = merged_wrapper
+
+    @property
+    def batched(self) -> bool:
+        """Whether the eval envs are the batched ``ReefAUVVecEnv`` (see the class docstring)."""
+        return (
+            self.env_id == "ReefAUV-v0"
+            and self.wrapper in (None, ContextObservation)
+            and self.env_kwargs.get("render_mode") is None
+        )
+
+    @property
+    def effective_batch_size(self) -> int:
+        """``batch_size``, or its default (see the class docstring)."""
+        if self.batch_size is not None:
+            return self.batch_size
+        return BATCHED_BATCH_SIZE if self.batched else len(self.tasks)
+
+    def batches(self) -> list[np.ndarray]:
+        """The evaluation's batches, in playing order: each a (B, 2) int array of
+        ``(task index, episode index)`` rows, one per sub-env (see the class docstring)."""
+        n_tasks, n_episodes = len(self.tasks), self.n_eval_episodes
+        size = self.effective_batch_size
+        tasks = np.arange(n_tasks)
+        out = []
+        if size >= n_tasks:
+            rounds = min(size // n_tasks, n_episodes)
+            for first in range(0, n_episodes, rounds):
+                episodes = np.arange(first, min(first + rounds, n_episodes))
+                out.append(np.stack(np.meshgrid(tasks, episodes), axis=-1).reshape(-1, 2))
+        else:
+            for episode in range(n_episodes):
+                for first in range(0, n_tasks, size):
+                    part = tasks[first : first + size]
+                    out.append(np.stack([part, np.full(part.size, episode)], axis=1))
+        return out
+
     def make_env(self, task: Task) -> gym.Env:
         """The eval env of one task: ``Monitor(wrapper(gym.make(env_id, context=...)))``."""
         env = gym.make(self.env_id, context=task.context, **self.env_kwargs)
@@ -242,11 +444,27 @@ class MultiTaskEvaluator:
             env = self.wrapper(env, **self.wrapper_kwargs)
         return Monitor(env)
 
-    def _env(self, index: int) -> DummyVecEnv:
-        if index not in self._envs:
-            env = self.make_env(self.tasks[index][1])
-            self._envs[index] = DummyVecEnv([lambda env=env: env])
-        return self._envs[index]
+    def make_vec_env(self, tasks: Sequence[Task]) -> VecEnv:
+        """A vectorised env with one sub-env per entry of ``tasks`` that plays one episode per
+        ``reset()`` (see the class docstring)."""
+        if self.batched:
+            from reef_sb3.vec_env import make_task_vec_env
+
+            return make_task_vec_env(
+                self.env_id,
+                list(tasks),
+                env_kwargs=self.env_kwargs,
+                wrapper=self.wrapper,
+                wrapper_kwargs=self.wrapper_kwargs,
+                auto_reset=False,
+            )
+        return SingleEpisodeVecEnv([functools.partial(self.make_env, task) for task in tasks])
+
+    def _vec_env(self, task_indices: np.ndarray) -> VecEnv:
+        key = tuple(int(i) for i in task_indices)
+        if key not in self._envs:
+            self._envs[key] = self.make_vec_env([self.tasks[i][1] for i in key])
+        return self._envs[key]
 
     def close(self) -> None:
         """Close the cached eval envs (they are rebuilt if :meth:`evaluate` is called again)."""
@@ -255,49 +473,35 @@ class MultiTaskEvaluator:
         self._envs.clear()
 
     # -- evaluation -----------------------------------------------------------------------
-    def evaluate_task(
-        self, policy: PolicyPredictor, index: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Play ``n_eval_episodes`` seeded episodes of task ``self.tasks[index]``.
+    def play(self, policy: PolicyPredictor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Play every task's ``n_eval_episodes`` seeded episodes (no results row, no logging).
 
-        :return: ``(returns (E,) float64, successes (E,) bool, lengths (E,) int64)``.
+        :return: ``(returns (N, E) float64, successes (N, E) bool, lengths (N, E) int64)``.
         """
-        env = self._env(index)
-        env.seed(self.seed)  # applied at evaluate_policy's first reset
-        successes: list[bool] = []
-
-        def record_success(locals_: dict[str, Any], _globals: dict[str, Any]) -> None:
-            info = locals_["info"]
-            # count exactly the episodes evaluate_policy counts (Monitor's "episode" key)
-            if locals_["done"] and "episode" in info:
-                if "is_success" not in info and not self._warned_no_success:
-                    warnings.warn(
-                        f"{self.env_id} sets no info['is_success']; success rates read 0",
-                        stacklevel=2,
-                    )
-                    self._warned_no_success = True
-                successes.append(bool(info.get("is_success", False)))
-
-        returns, lengths = evaluate_policy(
-            policy,
-            env,
-            n_eval_episodes=self.n_eval_episodes,
-            deterministic=self.deterministic,
-            return_episode_rewards=True,
-            callback=record_success,
-        )
-        return (
-            np.asarray(returns, dtype=np.float64),
-            np.asarray(successes, dtype=bool),
-            np.asarray(lengths, dtype=np.int64),
-        )
+        shape = (len(self.tasks), self.n_eval_episodes)
+        returns = np.zeros(shape, dtype=np.float64)
+        successes = np.zeros(shape, dtype=bool)
+        lengths = np.zeros(shape, dtype=np.int64)
+        for batch in self.batches():
+            t, e = batch[:, 0], batch[:, 1]
+            seeds = [int(s) for s in self.episode_seeds[t, e]]
+            played = play_episodes(policy, self._vec_env(t), seeds, self.deterministic)
+            returns[t, e], successes[t, e], lengths[t, e] = played[:3]
+            if not played.success_reported.all() and not self._warned_no_success:
+                warnings.warn(
+                    f"{self.env_id} sets no info['is_success']; success rates read 0",
+                    stacklevel=2,
+                )
+                self._warned_no_success = True
+        return returns, successes, lengths
 
     def evaluate(
         self, policy: PolicyPredictor, timesteps: int, logger: Logger | None = None
     ) -> dict[str, Any]:
         """Evaluate ``policy`` on every task, append a results row, log and dump.
 
-        :param policy: anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
+        :param policy: anything with SB3's ``predict(obs, state, episode_start, deterministic)``
+            that takes a batch of observations and keeps no recurrent state.
         :param timesteps: training steps so far (the x axis; must increase between calls when
             a results file is kept).
         :param logger: an SB3 ``Logger`` to record the keys of the module docstring into; it
@@ -308,12 +512,7 @@ class MultiTaskEvaluator:
             {task_name: {"mean_return", "std_return", "success_rate", "mean_length"}}}``
             (``"test"`` only with a test set).
         """
-        n_tasks = len(self.tasks)
-        returns = np.zeros((n_tasks, self.n_eval_episodes), dtype=np.float64)
-        successes = np.zeros((n_tasks, self.n_eval_episodes), dtype=bool)
-        lengths = np.zeros((n_tasks, self.n_eval_episodes), dtype=np.int64)
-        for i in range(n_tasks):
-            returns[i], successes[i], lengths[i] = self.evaluate_task(policy, i)
+        returns, successes, lengths = self.play(policy)
         self.writer.append(timesteps, returns, successes, lengths)
 
         out: dict[str, Any] = {
@@ -377,16 +576,21 @@ class MultiTaskEvalCallback(EventCallback):
     """Evaluate ``self.model`` on every train and test task during ``learn`` (cf. SB3's
     ``EvalCallback``, whose fixed ``eval/mean_reward`` key cannot tell tasks apart).
 
-    Whenever ``num_timesteps`` reaches a multiple of ``eval_freq`` (in environment steps, all
-    envs together; so a resumed run keeps the same evaluation points), and at the start of
-    training if ``eval_at_start`` (step ``num_timesteps``, 0 for a fresh model), it runs
+    Whenever ``num_timesteps`` passes a multiple of ``eval_freq`` (the model's step count: all
+    envs together for an SB3 algorithm, steps per policy for a mixture-of-experts trainer; so a
+    resumed run keeps the same evaluation points), and at the start of training if
+    ``eval_at_start`` (step ``num_timesteps``, 0 for a fresh model), it runs
     :meth:`MultiTaskEvaluator.evaluate` with the model's logger (keys in the module docstring)
     and appends a row to the evaluator's results file. An evaluation at a step not after the
-    file's last row (e.g. the start of a resumed run) is skipped.
+    file's last row (e.g. the start of a resumed run) is skipped. The model may be any
+    algorithm-like object with ``num_timesteps``, ``logger``, ``save`` and SB3's ``predict``.
+
+    The eval envs should be built like the training env; :meth:`use_training_env` makes them so
+    (``reef-train`` calls it with the run's ``env_kwargs`` and ``env_wrapper``).
 
     :param evaluator: the evaluator; or None and give its arguments as ``evaluator_kwargs``
         (e.g. from an rl_zoo3 YAML ``callback:`` entry).
-    :param eval_freq: evaluate every ``eval_freq`` environment steps (<= 0: never, except at
+    :param eval_freq: evaluate every ``eval_freq`` steps of the model (<= 0: never, except at
         start).
     :param eval_at_start: also evaluate in ``_on_training_start``.
     :param best_model_save_path: folder to save ``best_model.zip`` in whenever the train IQM
@@ -413,10 +617,13 @@ class MultiTaskEvalCallback(EventCallback):
         super().__init__(callback_after_eval, verbose=verbose)
         if evaluator is None:
             evaluator = MultiTaskEvaluator(**evaluator_kwargs)
+            self._given_env_settings = frozenset(ENV_SETTINGS) & set(evaluator_kwargs)
         elif evaluator_kwargs:
             raise TypeError(
                 f"give either an evaluator or its arguments, not both: {sorted(evaluator_kwargs)}"
             )
+        else:
+            self._given_env_settings = frozenset(ENV_SETTINGS)
         self.evaluator = evaluator
         self.eval_freq = int(eval_freq)
         self.eval_at_start = bool(eval_at_start)
@@ -427,9 +634,37 @@ class MultiTaskEvalCallback(EventCallback):
         self.best_mean_reward = -np.inf
         self.last_mean_reward = -np.inf
         self.last_result: dict[str, Any] | None = None
+        self._last_timesteps = 0
+
+    def use_training_env(
+        self,
+        env_id: str,
+        env_kwargs: Mapping[str, Any] | None,
+        env_wrapper: Callable[[gym.Env], gym.Env] | None,
+    ) -> None:
+        """Evaluate on envs built like the training env: ``env_kwargs`` less ``tasks`` and
+        ``context``, and the wrapper that ``env_wrapper`` applies (read by :func:`wrapper_of`;
+        e.g. rl_zoo3's ``ExperimentManager.env_kwargs`` and ``.env_wrapper``).
+
+        Evaluator settings the user gave (``env_kwargs``, ``wrapper``, ``wrapper_kwargs`` in the
+        callback's arguments; all three for an ``evaluator`` passed in) must agree with the
+        training env's (see :meth:`MultiTaskEvaluator.use_training_env`).
+
+        :raises ValueError: ``env_id`` is not the evaluator's, or a given setting disagrees.
+        """
+        if str(env_id) != self.evaluator.env_id:
+            raise ValueError(
+                f"MultiTaskEvalCallback evaluates {self.evaluator.env_id} but the training env "
+                f"is {env_id}: its settings cannot be carried over"
+            )
+        wrapper, wrapper_kwargs = wrapper_of(env_id, env_kwargs, env_wrapper)
+        self.evaluator.use_training_env(
+            env_kwargs, wrapper, wrapper_kwargs, given=self._given_env_settings
+        )
 
     def _init_callback(self) -> None:
-        if self.model.get_vec_normalize_env() is not None:
+        vec_normalize = getattr(self.model, "get_vec_normalize_env", None)
+        if callable(vec_normalize) and vec_normalize() is not None:
             raise ValueError(
                 "MultiTaskEvalCallback does not support VecNormalize yet: its eval envs would "
                 "see unnormalised observations"
@@ -438,14 +673,17 @@ class MultiTaskEvalCallback(EventCallback):
             os.makedirs(self.best_model_save_path, exist_ok=True)
         if self.callback_on_new_best is not None:
             self.callback_on_new_best.init_callback(self.model)
+        self._last_timesteps = int(self.model.num_timesteps)
 
     def _on_training_start(self) -> None:
         super()._on_training_start()
+        self._last_timesteps = int(self.num_timesteps)
         if self.eval_at_start:
             self._evaluate()
 
     def _on_step(self) -> bool:
-        steps, previous = self.num_timesteps, self.num_timesteps - self.model.n_envs
+        steps, previous = int(self.num_timesteps), self._last_timesteps
+        self._last_timesteps = steps
         if self.eval_freq > 0 and steps // self.eval_freq > previous // self.eval_freq:
             return self._evaluate()
         return True

@@ -7,7 +7,7 @@ per task and evaluation, ``d`` context length):
 =================  ============  ===============================================================
 key                shape, dtype  meaning
 =================  ============  ===============================================================
-``format_version`` () int64      :data:`FORMAT_VERSION` (currently 1)
+``format_version`` () int64      :data:`FORMAT_VERSION` (currently 2)
 ``timesteps``      (T,) int64    training steps at each evaluation, strictly increasing
 ``returns``        (T, N, E) f8  undiscounted episode returns (as SB3's ``Monitor`` counts them)
 ``successes``      (T, N, E) b1  ``info["is_success"]`` at the end of each episode
@@ -18,6 +18,8 @@ key                shape, dtype  meaning
 ``contexts``       (N, d) f4     each task's context vector
 ``seed``           () int64      the training run's seed (the rliable "run")
 ``eval_seed``      () int64      seed of the evaluation episodes
+``episode_seeding`` () str       how each episode's ``reset`` seed follows from ``eval_seed``,
+                                 the task name and the episode index (see below)
 ``method``         () str        e.g. ``"cddqn"``, ``"moe"``
 ``env_id``         () str        e.g. ``"ReefGrid-Fixed-v0"``
 =================  ============  ===============================================================
@@ -25,14 +27,22 @@ key                shape, dtype  meaning
 Strings are stored as numpy unicode arrays, so ``np.load(path)`` works without
 ``allow_pickle``. Task order is the evaluator's: all train tasks, then all test tasks.
 
+Episode seeds (format 2): episode ``e`` of task ``task_name`` starts with
+``reset(seed=numpy.random.SeedSequence([eval_seed, zlib.crc32(task_name.encode("utf-8")),
+e]).generate_state(1, dtype=numpy.uint32)[0])``, the string
+:data:`~reef_sb3.evaluation.seeding.EPISODE_SEEDING` stored as ``episode_seeding``; so every
+evaluation of a run plays the same episodes, whatever the batch size. Format 1 files (no
+``episode_seeding``; read as :data:`LEGACY_EPISODE_SEEDING`) seeded one env per task with
+``eval_seed`` and played its episodes in a row.
+
 Writing rules (:class:`ResultsWriter`):
 
 - every append rewrites the whole file atomically (a temporary file in the same folder, then
   ``os.replace``), so a crash leaves the previous complete file, never a partial one;
 - an existing file is never replaced silently: opening it raises ``FileExistsError`` unless
   ``resume=True`` (load its rows and append after them; task list, episode count, contexts,
-  env id, method and seeds must match, else ``ValueError``) or ``overwrite=True`` (start
-  empty; the old file is replaced at the first append);
+  env id, method, seeds and episode seeding must match, else ``ValueError``) or
+  ``overwrite=True`` (start empty; the old file is replaced at the first append);
 - rows must come with strictly increasing ``timesteps`` and the writer's exact shapes.
 
 For rliable: ``RunResults.task_means(split)[t]`` is one run's row of the
@@ -53,8 +63,11 @@ from typing import Any, Literal
 import numpy as np
 from scipy.stats import trim_mean
 
+from reef_sb3.evaluation.seeding import EPISODE_SEEDING
+
 __all__ = [
     "FORMAT_VERSION",
+    "LEGACY_EPISODE_SEEDING",
     "ResultsWriter",
     "RunResults",
     "iqm",
@@ -62,8 +75,15 @@ __all__ = [
     "save_results",
 ]
 
-FORMAT_VERSION = 1
-"""Version of the results file format; bump it on any incompatible change."""
+FORMAT_VERSION = 2
+"""Version of the results file format; bump it on any incompatible change (2: per-episode
+seeds, ``episode_seeding``)."""
+
+LEGACY_EPISODE_SEEDING = (
+    "sequential: one env per task, reset with seed=eval_seed before its first episode, "
+    "episodes played in a row (results format 1)"
+)
+"""``episode_seeding`` of a format 1 file, which does not store it."""
 
 Metric = Literal["returns", "successes", "lengths"]
 
@@ -101,6 +121,7 @@ class RunResults:
     :param eval_seed: seed of the evaluation episodes.
     :param wall_time: (T,) float64 Unix time of each evaluation [s].
     :param format_version: :data:`FORMAT_VERSION` of the file.
+    :param episode_seeding: how the episode seeds follow from ``eval_seed`` (module docstring).
     """
 
     timesteps: np.ndarray
@@ -116,6 +137,7 @@ class RunResults:
     eval_seed: int = 0
     wall_time: np.ndarray | None = None
     format_version: int = FORMAT_VERSION
+    episode_seeding: str = EPISODE_SEEDING
 
     def __post_init__(self) -> None:
         n_evals = self.timesteps.shape[0]
@@ -213,6 +235,7 @@ class RunResults:
             "contexts": np.asarray(self.contexts, dtype=np.float32),
             "seed": np.asarray(self.seed, dtype=np.int64),
             "eval_seed": np.asarray(self.eval_seed, dtype=np.int64),
+            "episode_seeding": np.asarray(self.episode_seeding, dtype=str),
             "method": np.asarray(self.method, dtype=str),
             "env_id": np.asarray(self.env_id, dtype=str),
         }
@@ -276,6 +299,11 @@ def load_results(path: str | os.PathLike[str]) -> RunResults:
                 else np.full(n_evals, np.nan)
             ),
             format_version=version,
+            episode_seeding=(
+                str(data["episode_seeding"])
+                if "episode_seeding" in data.files
+                else LEGACY_EPISODE_SEEDING
+            ),
         )
 
 
@@ -291,11 +319,12 @@ class ResultsWriter:
     :param method: method name, e.g. ``"cddqn"``.
     :param env_id: Gymnasium env id.
     :param eval_seed: seed of the evaluation episodes.
+    :param episode_seeding: how the episode seeds follow from ``eval_seed`` (module docstring).
     :param resume: if ``path`` exists, load its rows and append after them.
     :param overwrite: if ``path`` exists, start empty and replace it at the first append.
     :raises FileExistsError: ``path`` exists and neither ``resume`` nor ``overwrite`` is set.
     :raises ValueError: ``resume`` on a file with other tasks, episode count, contexts, env id,
-        method or seeds; both ``resume`` and ``overwrite``.
+        method, seeds or episode seeding; both ``resume`` and ``overwrite``.
     """
 
     def __init__(
@@ -311,6 +340,7 @@ class ResultsWriter:
         eval_seed: int = 0,
         resume: bool = False,
         overwrite: bool = False,
+        episode_seeding: str = EPISODE_SEEDING,
     ) -> None:
         if resume and overwrite:
             raise ValueError("give at most one of resume=True and overwrite=True")
@@ -328,6 +358,7 @@ class ResultsWriter:
         self.n_episodes = int(n_episodes)
         self.seed, self.eval_seed = int(seed), int(eval_seed)
         self.method, self.env_id = str(method), str(env_id)
+        self.episode_seeding = str(episode_seeding)
 
         self._timesteps: list[int] = []
         self._returns: list[np.ndarray] = []
@@ -355,7 +386,7 @@ class ResultsWriter:
             old.contexts, self.contexts
         ):
             problems.append("contexts differ")
-        for key in ("env_id", "method", "seed", "eval_seed"):
+        for key in ("env_id", "method", "seed", "eval_seed", "episode_seeding"):
             if getattr(old, key) != getattr(self, key):
                 problems.append(f"{key} {getattr(old, key)!r} != {getattr(self, key)!r}")
         if problems:
@@ -450,4 +481,5 @@ class ResultsWriter:
             env_id=self.env_id,
             eval_seed=self.eval_seed,
             wall_time=np.asarray(self._wall_time, dtype=np.float64),
+            episode_seeding=self.episode_seeding,
         )
