@@ -33,6 +33,7 @@ _EXPORTS: dict[str, str] = {
     "task_set": "reef_sb3.tasks",
     "DDQN": "reef_sb3.ddqn",
     "MixtureOfExperts": "reef_sb3.moe",
+    "BatchedExperts": "reef_sb3.moe",
     "train_experts": "reef_sb3.moe",
     "MultiTaskEvalCallback": "reef_sb3.evaluation",
     "MultiTaskEvaluator": "reef_sb3.evaluation",

@@ -54,7 +54,7 @@ def test_tiny_grid_writes_a_results_file_per_method_and_seed(pool_grid):
         assert results.env_id == ENV and set(results.splits) == {"train", "test"}
         if method == "cddqn":
             assert results.timesteps.tolist() == [0, 150, 300]
-        else:  # the untrained mixture, then one row per lock-step chunk (= eval interval)
+        else:  # the untrained mixture, then one row per eval interval (steps per expert)
             steps = results.timesteps.tolist()
             assert len(steps) == 3 and steps[0] == 0 and steps[-1] == 300
         root = pool_grid / "runs" / method / f"seed_{seed}"
@@ -64,7 +64,8 @@ def test_tiny_grid_writes_a_results_file_per_method_and_seed(pool_grid):
     assert description["name"] == "minigrid-fixed" and description["preset"] == "paper"
     assert description["seeds"] == [0, 1] and description["methods"] == ["cddqn", "moe"]
     assert description["configs"]["cddqn"]["n_timesteps"] == 300
-    assert description["configs"]["moe"]["chunk_steps"] == 150
+    moe_eval = description["configs"]["moe"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]
+    assert moe_eval["eval_freq"] == 150
     # a different experiment or preset into the same folder is refused, and nothing is run
     for other in (["minigrid-random", *TINY], ["minigrid-fixed", "--preset", "quick"]):
         refused = cli("run", *other, "--out", str(pool_grid))
@@ -125,7 +126,8 @@ def test_seed_and_budget_flags():
     plan = make_plan("auv", "quick", seeds=[2, 1])
     assert plan.seeds == [1, 2] and plan.env_id == "ReefAUV-v0"
     assert plan.configs["cddqn"]["policy_kwargs"] == "dict(net_arch=[128, 128])"
-    assert plan.configs["moe"]["chunk_steps"] == plan.budget.eval_freq == 5000
+    moe_eval = plan.configs["moe"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]
+    assert moe_eval["eval_freq"] == plan.budget.eval_freq == 5000
     paper = make_plan("minigrid-random")
     assert paper.budget.steps == 5_000_000 and len(paper.seeds) == 10
     callback = paper.configs["cddqn"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]

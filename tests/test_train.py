@@ -42,8 +42,8 @@ def evaluation(method: str, **extra) -> list:
 
 def write_config(tmp_path: Path, algo: str, **changes) -> Path:
     if algo == "moe":
-        config = {**EXPERT, "expert_algo": "ddqn", "chunk_steps": 160, "n_timesteps": 320}
-        config["callback"] = evaluation("moe")
+        config = {**EXPERT, "expert_algo": "ddqn", "n_timesteps": 320}
+        config["callback"] = evaluation("moe", eval_freq=160)  # steps per expert
     else:
         config = {**EXPERT, "env_wrapper": "reef_sb3.ContextObservation", "n_timesteps": 300}
         config["callback"] = evaluation("cddqn", eval_freq=150)
@@ -100,7 +100,10 @@ def test_reef_train_creates_the_run_folder_tensorboard_and_a_loadable_model(tmp_
     else:
         moe = MixtureOfExperts.load(run / f"{ENV}.zip")
         assert moe.n_experts == 4 and moe.steps_per_policy == 320
-        assert results.timesteps.tolist() == [0, 160, 320]  # untrained, then one per chunk
+        assert all(isinstance(expert, DDQN) for expert in moe.experts)
+        assert results.timesteps.tolist() == [0, 160, 320]  # the untrained mixture first
+        assert (run / "best_model.zip").is_file() and list(run.glob("rl_model_*_steps.zip"))
+        assert "train/loss" in tags and not (run / "replay_buffer.pkl").exists()
 
 
 def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
@@ -151,9 +154,12 @@ def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
     assert rows_after[: len(rows_before)] == rows_before and rows_after[-1] == 4000
 
 
-def test_an_interrupted_mixture_of_experts_resumes_from_its_chunk_checkpoint(tmp_path):
-    config = write_config(tmp_path, "moe", n_timesteps=640)  # 4 chunks of 160 steps
-    process = reef_train(tmp_path, "--algo", "moe", "--env", ENV, "-conf", str(config), wait=False)
+def test_an_interrupted_mixture_of_experts_resumes_from_its_checkpoint(tmp_path):
+    config = write_config(tmp_path, "moe", n_timesteps=640)  # evaluations every 160 steps
+    process = reef_train(
+        tmp_path, "--algo", "moe", "--env", ENV, "-conf", str(config), "--save-freq", "160",
+        wait=False,
+    )  # fmt: skip
     run = tmp_path / "logs" / "moe" / f"{ENV}_1"
     deadline = time.time() + 240
     while not (run / "rl_model_160_steps.zip").exists() and time.time() < deadline:
@@ -162,19 +168,27 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_chunk_checkpoint(tmp
     output, _ = process.communicate(timeout=120)
     assert process.returncode == 128 + signal.SIGTERM, output[-3000:]
     steps = yaml.safe_load((run / "interrupted.json").read_text())["num_timesteps"]
-    assert steps in (160, 320, 480) and not (run / f"{ENV}.zip").exists()
-    assert len(list((run / f"rl_model_replay_buffers_{steps}_steps").glob("expert_*.pkl"))) == 4
+    # stopped at the end of a rollout (train_freq 4 steps per expert), before the budget
+    assert 160 <= steps < 640 and steps % 4 == 0 and not (run / f"{ENV}.zip").exists()
+    assert MixtureOfExperts.load(run / f"rl_model_{steps}_steps.zip").steps_per_policy == steps
+    assert (run / f"rl_model_replay_buffer_{steps}_steps.pkl").is_file()
 
     resumed = reef_train(tmp_path, "--resume", str(run))
     assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"Loading replay buffer {run / f'rl_model_replay_buffer_{steps}_steps.pkl'}" in (
+        resumed.stdout
+    )
     moe = MixtureOfExperts.load(run / f"{ENV}.zip")
     assert moe.steps_per_policy == 640 and moe.total_steps == 4 * 640
+    # the counters went on from the checkpoint: an update after every rollout past
+    # learning_starts (100), but for the one the signal cut short
+    assert moe.experts[0]._n_updates == (640 - 100) // 4 - 1
     assert load_results(run / "results.npz").timesteps.tolist() == [0, 160, 320, 480, 640]
     assert (run / f"rl_model_{steps}_steps.zip").is_file()  # the checkpoint is kept
     # The resumed process drops the buffers it wrote (the final model supersedes them) and
     # leaves those from before the resume.
-    assert [p.name for p in run.glob("rl_model_replay_buffers_*")] == [
-        f"rl_model_replay_buffers_{steps}_steps"
+    assert [p.name for p in run.glob("rl_model_replay_buffer_*")] == [
+        f"rl_model_replay_buffer_{steps}_steps.pkl"
     ]
 
 
@@ -190,6 +204,10 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_chunk_checkpoint(tmp
         (
             ["--algo", "ddqn", "--env", ENV, "-params", "learning_rat:0.1"],
             "unknown hyperparameter(s) ['learning_rat']",
+        ),
+        (  # the lock-step chunks are gone: the callback's eval_freq gives the curve's points
+            ["--algo", "moe", "--env", ENV, "-params", "chunk_steps:100"],
+            "unknown hyperparameter(s) ['chunk_steps'] for moe",
         ),
     ],
 )

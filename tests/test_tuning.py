@@ -69,7 +69,7 @@ def write_config(tmp_path: Path, algo: str, n_timesteps: int = 300) -> Path:
         "callback": [{"reef_sb3.MultiTaskEvalCallback": callback}],
     }
     if algo == "moe":
-        config.update(expert_algo="ddqn", chunk_steps=100)
+        config.update(expert_algo="ddqn")
     else:
         config.update(env_wrapper="reef_sb3.ContextObservation")
         callback["eval_freq"] = 150

@@ -1,18 +1,18 @@
-# Mixture of experts: one expert per task of env_kwargs.tasks, each trained only on its own
-# task for n_timesteps (SPEC decision: each expert gets the paper's per-policy budget, so the
-# MoE uses N x the samples). Expert hyperparameters as in ddqn.yml; provenance marked the same
-# way ("paper", "rl-blox", "ours"). expert_algo and chunk_steps are the MoE's own keys; the
-# callback's evaluator runs after every chunk (its eval_freq is not used).
+# Mixture of experts (reef_sb3.moe.BatchedExperts): one expert per task of env_kwargs.tasks,
+# each trained only on its own task for n_timesteps (SPEC decision: each expert gets the
+# paper's per-policy budget, so the MoE uses N x the samples); the experts train together, one
+# sub-env each, with batched updates. Expert hyperparameters as in ddqn.yml; provenance marked
+# the same way ("paper", "rl-blox", "ours"). expert_algo is the MoE's own key. Steps are per
+# expert: n_timesteps, the callback's eval_freq (one learning-curve point) and --save-freq.
 ReefGrid-Fixed-v0: &grid
   expert_algo: ddqn                        # paper: DDQN experts
-  chunk_steps: 20000                       # ours: lock-step chunk = one learning-curve point
   n_timesteps: !!float 1e6                 # paper: per policy
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=[32, 32])" # paper
   env_kwargs:
     tasks: reef_grid/train                 # paper: one expert per train task
   learning_rate: !!float 3e-4              # ours
-  buffer_size: 1000000                     # ours (capped to the per-expert budget)
+  buffer_size: 1000000                     # ours (per expert)
   learning_starts: 1000                    # ours
   batch_size: 64                           # rl-blox
   gamma: 0.99                              # rl-blox
@@ -26,24 +26,24 @@ ReefGrid-Fixed-v0: &grid
         train_tasks: reef_grid/train
         test_tasks: reef_grid/test
         n_eval_episodes: 25                # paper
+        eval_freq: 20000                   # ours: 50 points per curve, as cDDQN
         method: moe
 
 ReefGrid-Random-v0:
   <<: *grid
   n_timesteps: !!float 5e6                 # paper
-  chunk_steps: 100000                      # ours
   callback:
     - reef_sb3.MultiTaskEvalCallback:
         env_id: ReefGrid-Random-v0
         train_tasks: reef_grid/train
         test_tasks: reef_grid/test
         n_eval_episodes: 25
+        eval_freq: 100000                  # ours: 50 points per curve
         method: moe
 
 ReefAUV-v0:
   <<: *grid
   n_timesteps: !!float 2.5e5               # paper: per policy
-  chunk_steps: 12500                       # ours
   policy_kwargs: "dict(net_arch=[128, 128])" # paper
   env_kwargs:
     tasks: reef_auv/train                  # paper: 20 experts
@@ -54,4 +54,5 @@ ReefAUV-v0:
         train_tasks: reef_auv/train
         test_tasks: reef_auv/test
         n_eval_episodes: 25
+        eval_freq: 12500                   # ours: 20 points per curve
         method: moe

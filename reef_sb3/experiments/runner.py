@@ -10,14 +10,15 @@ Folder layout of an experiment ``<out>``::
         <algo>/<env>_1/                   reef-train's run folder
             results.npz                   learning curves (reef_sb3.evaluation format)
             <env>.zip                     final model (cDDQN) or mixture (MoE)
-            rl_model_<k>_steps.zip        cDDQN checkpoints (every evaluation point)
+            rl_model_<k>_steps.zip        checkpoints (every evaluation point)
     <out>/partial/<method>/seed_<s>.<n>/  unfinished runs moved aside (never deleted)
 
 cDDQN: one ``reef-train --algo ddqn`` per seed. MoE: one ``reef-train --algo moe`` per seed
-(the experts trained in lock-step in one process, evaluated after every chunk).
+(the experts trained together in one process, batched; steps and evaluation points per
+expert).
 
 Re-running skips finished runs (``done.json``, or the final model present) and redoes
-unfinished ones: a cDDQN run with a checkpoint is resumed (``reef-train --resume``), any other
+unfinished ones: a run with a checkpoint is resumed (``reef-train --resume``), any other
 unfinished run is moved to ``<out>/partial/`` and started again.
 """
 
@@ -65,7 +66,7 @@ class Job:
     :param root: the run's folder (reef-train's ``-f``).
     :param out: the experiment folder.
     :param steps: steps per policy.
-    :param save_freq: checkpoint frequency (cDDQN).
+    :param save_freq: checkpoint frequency [steps per policy].
     """
 
     method: str
@@ -283,7 +284,7 @@ def run_job(job: Job) -> dict[str, Any]:
         return _mark_done(job, finished[-1], started, "final model found")
     argv: list[str]
     how = "from scratch"
-    if len(runs) == 1 and job.algo != "moe" and list(runs[0].glob("rl_model_*_steps.zip")):
+    if len(runs) == 1 and list(runs[0].glob("rl_model_*_steps.zip")):
         argv = ["--resume", str(runs[0])]
         how = "resumed"
     else:

@@ -149,20 +149,17 @@ def base_config(method: str, env_id: str, preset: str) -> dict[str, Any]:
 
 def resolve_config(method: str, env_id: str, preset: str, budget: Budget) -> dict[str, Any]:
     """The config a run of ``method`` uses: :func:`base_config` with ``budget`` applied
-    (``n_timesteps``, the evaluation callback's ``eval_freq`` and ``n_eval_episodes``, the
-    MoE's ``chunk_steps`` = ``eval_freq``, a replay buffer no larger than the budget)."""
+    (``n_timesteps``, the evaluation callback's ``eval_freq`` and ``n_eval_episodes``, a
+    replay buffer no larger than the budget; all per policy, so per expert for the MoE)."""
     config = base_config(method, env_id, preset)
     config["n_timesteps"] = int(budget.steps)
     config["buffer_size"] = min(int(config.get("buffer_size", budget.steps)), int(budget.steps))
-    if method == "moe":
-        config["chunk_steps"] = int(budget.eval_freq)
     for entry in config.get("callback", []) or []:
         if isinstance(entry, dict) and "reef_sb3.MultiTaskEvalCallback" in entry:
             kwargs = entry["reef_sb3.MultiTaskEvalCallback"]
             kwargs["n_eval_episodes"] = int(budget.episodes)
             kwargs["method"] = method
-            if method != "moe":
-                kwargs["eval_freq"] = int(budget.eval_freq)
+            kwargs["eval_freq"] = int(budget.eval_freq)
     return config
 
 

@@ -1,13 +1,25 @@
-"""Mixture of Experts: one SB3 model per training task, dispatched by the observation's context."""
+"""Mixture of Experts: one SB3 model per training task, dispatched by the observation's context.
 
+:class:`MixtureOfExperts` is the mixture (dispatch, save/load); :class:`BatchedExperts` trains
+its DDQN/DQN experts together (``reef-train --algo moe``); :func:`train_experts` trains one in
+a call, batched or sequentially.
+"""
+
+from reef_sb3.moe.batched import BatchedExperts, ExpertReplayBuffer, StackedQNetwork
 from reef_sb3.moe.mixture import DispatchRule, MixtureOfExperts, MoEFormatError
-from reef_sb3.moe.training import ALGOS, resolve_algo, train_experts
+from reef_sb3.moe.resolve import ALGOS, finite_tasks, resolve_algo
+from reef_sb3.moe.training import compare_sequential_batched, train_experts
 
 __all__ = [
     "ALGOS",
+    "BatchedExperts",
     "DispatchRule",
+    "ExpertReplayBuffer",
     "MixtureOfExperts",
     "MoEFormatError",
+    "StackedQNetwork",
+    "compare_sequential_batched",
+    "finite_tasks",
     "resolve_algo",
     "train_experts",
 ]

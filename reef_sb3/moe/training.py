@@ -1,21 +1,28 @@
-"""Train a :class:`~reef_sb3.moe.MixtureOfExperts` in one call: one expert per task, lock-step.
+"""Train a :class:`~reef_sb3.moe.MixtureOfExperts` in one call: one expert per task.
 
-Each expert gets its own env, ``Monitor(ContextObservation(gym.make(env_id, context=c)))``,
-its own model ``algo(policy, env, seed=seed + i, **hyperparams)`` and the same per-expert
-budget. The experts train round-robin in chunks of ``chunk_steps`` env steps, so after each
-chunk every expert has taken the same number of steps k and ``on_chunk(moe, k)`` sees the
-mixture *at step k*: the MoE's learning curve. SB3's schedules (exploration, learning rate)
-still span the whole per-expert budget, as in one ``learn(steps_per_expert)`` call.
+By default (DDQN or DQN experts) the experts train **batched**: one
+:class:`~reef_sb3.moe.BatchedExperts` trainer steps one vectorised env with a sub-env per task
+(:func:`reef_sb3.vec_env.make_task_vec_env`, sub-env ``i`` seeded ``seed + i``) and updates all
+experts in one batched gradient step. Other algorithms (QR-DQN), or ``batched=False``, train
+**sequentially**: expert ``i`` is its own model ``algo(policy, env, seed=seed + i,
+**hyperparams)`` on ``Monitor(ContextObservation(gym.make(env_id, context=c)))``, and the
+experts take turns.
+
+Either way the experts advance in lock-step chunks of ``chunk_steps`` env steps each, so after
+each chunk every expert has taken the same number of steps k and ``on_chunk(moe, k)`` sees the
+mixture *at step k*: the MoE's learning curve. The schedules (exploration, learning rate) span
+the whole per-expert budget, as in one ``learn(steps_per_expert)`` call.
+
+:func:`compare_sequential_batched` trains both ways with the same seed, budget and
+hyperparameters and returns both learning curves (for the statistical comparison of the two).
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
-import os
 import re
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -25,65 +32,18 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
+from reef_sb3.moe.batched import BatchedExperts, batched_target
 from reef_sb3.moe.mixture import MixtureOfExperts
-from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
+from reef_sb3.moe.resolve import ALGOS, finite_tasks, resolve_algo
+from reef_sb3.tasks import TaskSet
 from reef_sb3.wrappers import ContextObservation
 
-__all__ = ["ALGOS", "resolve_algo", "train_experts"]
+__all__ = ["ALGOS", "compare_sequential_batched", "resolve_algo", "train_experts"]
 
 logger = logging.getLogger(__name__)
 
-ALGOS: dict[str, str] = {
-    "ddqn": "reef_sb3.ddqn.DDQN",  # Double DQN (this package)
-    "dqn": "stable_baselines3.DQN",  # SB3's vanilla DQN
-    "qrdqn": "sb3_contrib.QRDQN",  # sb3-contrib's quantile-regression DQN
-}
-"""Algorithm names accepted by :func:`resolve_algo` (lower case), and their class paths."""
-
 DEFAULT_BUFFER_SIZE = 1_000_000
 """SB3's default replay-buffer size (DQN, QR-DQN) [transitions]."""
-
-
-def resolve_algo(algo: type[BaseAlgorithm] | str) -> type[BaseAlgorithm]:
-    """An SB3 algorithm class from a class, a name in :data:`ALGOS`, or a dotted class path.
-
-    :raises ValueError: an unknown name, or something that is not an SB3 algorithm class.
-    """
-    if isinstance(algo, str):
-        path = ALGOS.get(algo.lower(), algo)
-        module_name, _, attr = path.rpartition(".")
-        if not module_name:
-            raise ValueError(
-                f"unknown algorithm {algo!r}; valid names: {sorted(ALGOS)} (or a dotted path)"
-            )
-        try:
-            algo = getattr(importlib.import_module(module_name), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(
-                f"unknown algorithm {path!r} ({exc}); valid names: {sorted(ALGOS)}"
-            ) from exc
-    if not (isinstance(algo, type) and issubclass(algo, BaseAlgorithm)):
-        raise ValueError(f"algo must be an SB3 algorithm class or name, got {algo!r}")
-    return algo
-
-
-def _finite_tasks(tasks: Any) -> TaskSet:
-    """A :class:`TaskSet` from a set name, YAML path, TaskSet, Task, list or mapping."""
-    if isinstance(tasks, TaskSet):
-        return tasks
-    if isinstance(tasks, str | os.PathLike):
-        name = os.fspath(tasks)
-        return task_set(name) if name in available_task_sets() else TaskSet.from_yaml(name)
-    if isinstance(tasks, Task):
-        return TaskSet(tasks.name, [tasks])
-    if isinstance(tasks, Mapping):
-        return TaskSet.from_dict(tasks)
-    if isinstance(tasks, Sequence):
-        return TaskSet("custom", list(tasks))
-    raise TypeError(
-        "a mixture needs a finite task set (a set name, YAML path, TaskSet, list of Task or "
-        f"mapping), got {type(tasks).__name__}"
-    )
 
 
 class _ScheduleOverBudget(BaseCallback):
@@ -128,6 +88,7 @@ def train_experts(
     cap_buffer_to_budget: bool = True,
     resume_from: MixtureOfExperts | None = None,
     eval_at_start: bool = False,
+    batched: bool | None = None,
 ) -> MixtureOfExperts:
     """Train one expert per task, in lock-step chunks, and return their mixture.
 
@@ -146,27 +107,32 @@ def train_experts(
     :param chunk_steps: env steps per expert between two ``on_chunk`` calls. SB3 collects in
         multiples of ``train_freq``, so pick a multiple of it; otherwise a chunk may overshoot
         by up to ``train_freq - 1`` steps (equally for all experts).
-    :param seed: expert ``i`` is seeded with ``seed + i`` (model and env).
+    :param seed: expert ``i`` is seeded with ``seed + i`` (its initial network and its env).
     :param on_chunk: called as ``on_chunk(moe, steps_per_policy)`` after each chunk, once all
         experts have reached it; ``steps_per_policy`` is the steps each expert has taken.
-    :param tensorboard_log: TensorBoard folder; expert ``i`` logs as ``moe_<i>_<task name>``.
-    :param verbose: SB3 verbosity of each model.
+    :param tensorboard_log: TensorBoard folder; the batched trainer logs as ``MoE_<n>``,
+        sequential expert ``i`` as ``moe_<i>_<task name>``.
+    :param verbose: SB3 verbosity.
     :param dispatch: the mixture's dispatch rule (``"nearest"`` or ``"exact"``).
     :param cap_buffer_to_budget: size each replay buffer as
         ``min(hyperparams.get("buffer_size", 1e6), steps_per_expert)`` (off-policy algos): an
         expert never stores more than its budget. False keeps ``buffer_size`` as given.
-    :param resume_from: continue these experts (e.g. a loaded checkpoint, replay buffers
+    :param resume_from: continue these experts (e.g. a loaded checkpoint, with replay buffers
         loaded by the caller) from their ``steps_per_policy`` to ``steps_per_expert``; its
         task list must equal ``tasks``. ``hyperparams`` are then not used to build models.
     :param eval_at_start: also call ``on_chunk(moe, 0)`` before training new experts (the
         untrained mixture: the first point of a learning curve).
+    :param batched: True trains with :class:`BatchedExperts` (DDQN and DQN experts only),
+        False sequentially; None (default) batched when ``algo`` supports it.
     :return: the mixture; ``moe.steps_per_policy`` and ``moe.total_steps`` give the budgets
-        consumed, ``moe.experts[i].get_env()`` each expert's training env.
+        consumed, ``expert.replay_buffer`` each expert's replay buffer. The training envs are
+        closed.
     :raises ValueError: a non-positive budget or chunk, ``env_kwargs`` with ``context`` or
-        ``tasks``, an unknown algorithm.
+        ``tasks``, an unknown algorithm, ``batched=True`` for an algorithm that cannot be
+        batched; (from the task set) no tasks or tasks of different context lengths.
     """
     algo_cls = resolve_algo(algo)
-    task_list = _finite_tasks(tasks)
+    task_list = finite_tasks(tasks)
     steps_per_expert, chunk_steps = int(steps_per_expert), int(chunk_steps)
     if steps_per_expert < 1 or chunk_steps < 1:
         raise ValueError(
@@ -176,38 +142,33 @@ def train_experts(
     clash = sorted({"context", "tasks"} & set(env_kwargs))
     if clash:
         raise ValueError(f"env_kwargs must not set {clash}: each expert's env has its own task")
+    can_batch = batched_target(algo_cls) is not None
+    if batched is None:
+        batched = can_batch
+    elif batched and not can_batch:
+        raise ValueError(
+            f"{algo_cls.__name__} experts cannot be trained batched (DDQN and DQN can); "
+            "pass batched=False"
+        )
     kwargs = dict(hyperparams or {})
     policy = kwargs.pop("policy", "MlpPolicy")
     if issubclass(algo_cls, OffPolicyAlgorithm) and cap_buffer_to_budget:
         kwargs["buffer_size"] = int(
             min(kwargs.get("buffer_size", DEFAULT_BUFFER_SIZE), steps_per_expert)
         )
-    if tensorboard_log is not None:
-        kwargs["tensorboard_log"] = tensorboard_log
+    if resume_from is not None and list(resume_from.names) != list(task_list.names):
+        raise ValueError(
+            f"resume_from has experts {list(resume_from.names)}, the tasks are "
+            f"{list(task_list.names)}"
+        )
+    train = _train_batched if batched else _train_sequential
+    return train(
+        algo_cls, env_id, task_list, steps_per_expert, policy, kwargs, env_kwargs, chunk_steps,
+        seed, on_chunk, tensorboard_log, verbose, dispatch, resume_from, eval_at_start,
+    )  # fmt: skip
 
-    envs = [
-        Monitor(ContextObservation(gym.make(env_id, context=task.context, **env_kwargs)))
-        for task in task_list
-    ]
-    if resume_from is None:
-        models: list[BaseAlgorithm] = [
-            algo_cls(policy, env, seed=seed + i, verbose=verbose, **kwargs)
-            for i, env in enumerate(envs)
-        ]
-        moe = MixtureOfExperts(list(zip(task_list, models, strict=True)), dispatch=dispatch)
-        done = 0
-    else:
-        if list(resume_from.names) != [task.name for task in task_list]:
-            raise ValueError(
-                f"resume_from has experts {list(resume_from.names)}, the tasks are "
-                f"{[task.name for task in task_list]}"
-            )
-        moe, models = resume_from, list(resume_from.experts)
-        for model, env in zip(models, envs, strict=True):
-            model.set_env(env)
-        done = moe.steps_per_policy
 
-    train_freq = getattr(models[0], "train_freq", None)
+def _warn_on_overshoot(train_freq: Any, chunk_steps: int, steps_per_expert: int) -> None:
     if (
         train_freq is not None
         and train_freq.unit == TrainFrequencyUnit.STEP
@@ -216,26 +177,186 @@ def train_experts(
         warnings.warn(
             f"chunk_steps={chunk_steps} or steps_per_expert={steps_per_expert} is not a "
             f"multiple of train_freq={train_freq.frequency}; chunks will overshoot slightly",
-            stacklevel=2,
+            stacklevel=3,
         )
 
-    fresh = done == 0
-    if fresh and eval_at_start and on_chunk is not None:
-        on_chunk(moe, 0)
-    while done < steps_per_expert:
-        target = min(done + chunk_steps, steps_per_expert)
-        for i, (name, model) in enumerate(zip(moe.names, models, strict=True)):
-            remaining = target - model.num_timesteps
-            if remaining > 0:
-                model.learn(
-                    remaining,
+
+def _train_batched(
+    algo_cls: type[BaseAlgorithm],
+    env_id: str,
+    task_list: TaskSet,
+    steps_per_expert: int,
+    policy: Any,
+    kwargs: dict[str, Any],
+    env_kwargs: dict[str, Any],
+    chunk_steps: int,
+    seed: int,
+    on_chunk: Callable[[MixtureOfExperts, int], None] | None,
+    tensorboard_log: str | None,
+    verbose: int,
+    dispatch: str,
+    resume_from: MixtureOfExperts | None,
+    eval_at_start: bool,
+) -> MixtureOfExperts:
+    from reef_sb3.vec_env import make_task_vec_env
+
+    env = make_task_vec_env(env_id, list(task_list), seed=seed, env_kwargs=env_kwargs)
+    try:
+        common = {"seed": seed, "verbose": verbose, "tensorboard_log": tensorboard_log}
+        if resume_from is None:
+            trainer = BatchedExperts(
+                policy, env, task_list, expert_algo=algo_cls, dispatch=dispatch, **common, **kwargs
+            )
+        else:
+            trainer = BatchedExperts.from_mixture(resume_from, env=env, **common)
+        _warn_on_overshoot(trainer.train_freq, chunk_steps, steps_per_expert)
+        done = trainer.num_timesteps
+        fresh = done == 0
+        if fresh and eval_at_start and on_chunk is not None:
+            on_chunk(trainer.mixture, 0)
+        while done < steps_per_expert:
+            target = min(done + chunk_steps, steps_per_expert)
+            if target > trainer.num_timesteps:
+                trainer.learn(
+                    target - trainer.num_timesteps,
                     callback=_ScheduleOverBudget(steps_per_expert),
                     reset_num_timesteps=fresh,
-                    tb_log_name=_log_name(i, name),
                 )
-        fresh = False
-        done = target
-        logger.info("MoE: %d experts at %d steps each", moe.n_experts, moe.steps_per_policy)
-        if on_chunk is not None:
-            on_chunk(moe, moe.steps_per_policy)
-    return moe
+            fresh = False
+            done = target
+            logger.info("MoE: %d experts at %d steps each", trainer.n_experts, done)
+            if on_chunk is not None:
+                on_chunk(trainer.mixture, trainer.mixture.steps_per_policy)
+        return trainer.mixture
+    finally:
+        env.close()
+
+
+def _train_sequential(
+    algo_cls: type[BaseAlgorithm],
+    env_id: str,
+    task_list: TaskSet,
+    steps_per_expert: int,
+    policy: Any,
+    kwargs: dict[str, Any],
+    env_kwargs: dict[str, Any],
+    chunk_steps: int,
+    seed: int,
+    on_chunk: Callable[[MixtureOfExperts, int], None] | None,
+    tensorboard_log: str | None,
+    verbose: int,
+    dispatch: str,
+    resume_from: MixtureOfExperts | None,
+    eval_at_start: bool,
+) -> MixtureOfExperts:
+    if tensorboard_log is not None:
+        kwargs["tensorboard_log"] = tensorboard_log
+    envs = [
+        Monitor(ContextObservation(gym.make(env_id, context=task.context, **env_kwargs)))
+        for task in task_list
+    ]
+    try:
+        if resume_from is None:
+            models: list[BaseAlgorithm] = [
+                algo_cls(policy, env, seed=seed + i, verbose=verbose, **kwargs)
+                for i, env in enumerate(envs)
+            ]
+            moe = MixtureOfExperts(list(zip(task_list, models, strict=True)), dispatch=dispatch)
+        else:
+            moe, models = resume_from, list(resume_from.experts)
+            for model, env in zip(models, envs, strict=True):
+                model.set_env(env)
+        done = moe.steps_per_policy
+        _warn_on_overshoot(getattr(models[0], "train_freq", None), chunk_steps, steps_per_expert)
+        fresh = done == 0
+        if fresh and eval_at_start and on_chunk is not None:
+            on_chunk(moe, 0)
+        while done < steps_per_expert:
+            target = min(done + chunk_steps, steps_per_expert)
+            for i, (name, model) in enumerate(zip(moe.names, models, strict=True)):
+                remaining = target - model.num_timesteps
+                if remaining > 0:
+                    model.learn(
+                        remaining,
+                        callback=_ScheduleOverBudget(steps_per_expert),
+                        reset_num_timesteps=fresh,
+                        tb_log_name=_log_name(i, name),
+                    )
+            fresh = False
+            done = target
+            logger.info("MoE: %d experts at %d steps each", moe.n_experts, moe.steps_per_policy)
+            if on_chunk is not None:
+                on_chunk(moe, moe.steps_per_policy)
+        return moe
+    finally:
+        for env in envs:
+            env.close()
+
+
+def compare_sequential_batched(
+    env_id: str,
+    tasks: Any,
+    steps_per_expert: int,
+    *,
+    seed: int = 0,
+    hyperparams: Mapping[str, Any] | None = None,
+    algo: type[BaseAlgorithm] | str = "ddqn",
+    eval_freq: int = 10_000,
+    test_tasks: Any = None,
+    n_eval_episodes: int = 5,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train the same mixture sequentially (N separate ``algo.learn``, the old path) and
+    batched (:class:`BatchedExperts`), with the same seed, budget and hyperparameters, and
+    evaluate both at the same points: the data of a learning-curve comparison over seeds.
+
+    :param env_id: env id, e.g. ``"ReefGrid-Fixed-v0"``.
+    :param tasks: the experts' tasks (as :func:`train_experts`).
+    :param steps_per_expert: per-policy budget.
+    :param seed: training seed of both runs (expert ``i``: ``seed + i``).
+    :param hyperparams: the experts' hyperparameters (as :func:`train_experts`).
+    :param algo: the expert algorithm (``"ddqn"`` or ``"dqn"``).
+    :param eval_freq: steps per policy between evaluations (and one at step 0).
+    :param test_tasks: held-out tasks also evaluated, or None.
+    :param n_eval_episodes: episodes per task and evaluation.
+    :param env_kwargs: env keyword arguments of training and evaluation.
+    :return: ``{"sequential": RunResults, "batched": RunResults}`` (methods
+        ``moe-sequential``/``moe-batched``; ``timesteps`` (T,), ``returns`` (T, tasks,
+        episodes), see :mod:`reef_sb3.evaluation.results`), plus ``"wall_s"``:
+        ``{"sequential": s, "batched": s}`` training + evaluation wall time.
+    """
+    import time
+
+    from reef_sb3.evaluation import MultiTaskEvaluator
+
+    out: dict[str, Any] = {"wall_s": {}}
+    for mode in ("sequential", "batched"):
+        evaluator = MultiTaskEvaluator(
+            env_id,
+            tasks,
+            test_tasks,
+            n_eval_episodes=n_eval_episodes,
+            env_kwargs=dict(env_kwargs or {}),
+            method=f"moe-{mode}",
+            run_seed=seed,
+        )
+        started = time.perf_counter()
+        try:
+            train_experts(
+                algo,
+                env_id,
+                tasks,
+                steps_per_expert,
+                hyperparams=hyperparams,
+                env_kwargs=env_kwargs,
+                chunk_steps=eval_freq,
+                seed=seed,
+                on_chunk=lambda moe, steps, ev=evaluator: ev.evaluate(moe, steps),
+                eval_at_start=True,
+                batched=mode == "batched",
+            )
+        finally:
+            evaluator.close()
+        out["wall_s"][mode] = time.perf_counter() - started
+        out[mode] = evaluator.results
+    return out

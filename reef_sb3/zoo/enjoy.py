@@ -271,8 +271,10 @@ def load_model(algo: str, model_path: str, device: str = "auto") -> Any:
     cls = ALGOS[algo]
     custom = dict(_CUSTOM_OBJECTS)
     try:
-        if cls is MixtureOfExperts or (isinstance(cls, type) and issubclass(cls, MixtureOfExperts)):
-            return cls.load(model_path, device=device, custom_objects={**custom, "buffer_size": 1})
+        if algo == "moe":  # the trainer's model file is the mixture artefact
+            return MixtureOfExperts.load(
+                model_path, device=device, custom_objects={**custom, "buffer_size": 1}
+            )
         kwargs: dict[str, Any] = {}
         if isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm):
             kwargs["buffer_size"] = 1

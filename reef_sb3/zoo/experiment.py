@@ -8,8 +8,9 @@
 * the multi-task evaluation callback of the config writes ``results.npz`` and
   ``best_model.zip`` into the run folder;
 * hyperparameter keys the algorithm does not accept are rejected with one message;
-* ``--algo moe`` trains a mixture of experts (:func:`reef_sb3.moe.train_experts`): rl_zoo3
-  reads and saves its config and lays out its run folder; this class trains and saves it;
+* ``--algo moe`` is :class:`reef_sb3.moe.BatchedExperts`, driven like any algorithm: its env is
+  one sub-env per task of ``env_kwargs.tasks`` (:func:`reef_sb3.vec_env.make_task_vec_env`),
+  its steps are per expert, its model file is the mixture artefact;
 * ``-optimize`` tunes either method on the train-set IQM (:mod:`reef_sb3.zoo.tuning`).
 """
 
@@ -20,22 +21,26 @@ import inspect
 import json
 import os
 import re
-import shutil
 import signal
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
-from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.vec_env import VecEnv
 
 from reef_sb3.evaluation import MultiTaskEvalCallback
-from reef_sb3.moe import MixtureOfExperts, resolve_algo, train_experts
+from reef_sb3.moe import finite_tasks
 from reef_sb3.zoo.algos import ALGOS
 from reef_sb3.zoo.tuning import TuningMixin
+
+MOE_WRAPPER_NAMES: tuple[str, ...] = (
+    "reef_sb3.ContextObservation",
+    "reef_sb3.wrappers.ContextObservation",
+)
+"""The ``env_wrapper`` values an ``--algo moe`` config may name (the one it always uses)."""
 
 INTERRUPTED_FILE = "interrupted.json"
 """Written into the run folder when a signal stopped training (steps done, total, signal)."""
@@ -112,23 +117,6 @@ class ReplayCheckpointCallback(CheckpointCallback):
         self._buffers = []
 
 
-@dataclass
-class MoERun:
-    """What ``setup_experiment`` returns for ``--algo moe``: the mixture to train, as
-    ``train_experts`` arguments; ``rl_zoo3.train`` then calls ``learn`` and
-    ``save_trained_model`` with it as it would with a model."""
-
-    expert_algo: type[BaseAlgorithm]
-    tasks: Any
-    hyperparams: dict[str, Any]
-    env_kwargs: dict[str, Any]
-    chunk_steps: int
-    resume_path: str | None = None
-    moe: MixtureOfExperts | None = None
-    steps_per_policy: int = 0
-    callbacks: list[BaseCallback] = field(default_factory=list)
-
-
 class ReefExperimentManager(TuningMixin, ExperimentManager):
     """rl_zoo3's experiment manager for reef-sb3 runs (see the module docstring).
 
@@ -146,34 +134,50 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         self.checkpoint: ReplayCheckpointCallback | None = None
 
     # -- set-up ---------------------------------------------------------------------------
-    def setup_experiment(self) -> tuple[Any, dict[str, Any]] | None:
-        if self.algo != "moe" or self.optimize_hyperparameters:
-            return super().setup_experiment()
-        unprocessed, saved_hyperparams = self.read_hyperparameters()
-        hyperparams, _, self.callbacks, _ = self._preprocess_hyperparams(unprocessed)
-        env_kwargs = dict(self.env_kwargs)
-        if "tasks" not in env_kwargs:
-            raise ConfigError(
-                f"--algo moe needs env_kwargs.tasks (the experts' task set) for {self.env_name}"
-            )
-        tasks = env_kwargs.pop("tasks")
-        expert_algo = resolve_algo(hyperparams.pop("expert_algo", "ddqn"))
-        chunk_steps = int(hyperparams.pop("chunk_steps", 10_000))
-        self._check_keys(expert_algo, hyperparams)
-        self.create_log_folder()
-        self.create_callbacks()
-        self._save_config(saved_hyperparams)
-        run = MoERun(expert_algo, tasks, hyperparams, env_kwargs, chunk_steps)
-        if self.continue_training:  # -i / --resume: a mixture checkpoint
-            run.resume_path = self.trained_agent
-        run.callbacks = self.callbacks
-        return run, saved_hyperparams
-
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
+        if self.algo == "moe":
+            wrapper = hyperparams.get("env_wrapper")
+            if wrapper not in (None, *MOE_WRAPPER_NAMES):
+                raise ConfigError(
+                    f"--algo moe wraps every expert's env in reef_sb3.ContextObservation (its "
+                    f"dispatch reads the context); env_wrapper {wrapper!r} is not supported"
+                )
         processed = super()._preprocess_hyperparams(hyperparams)
-        if self.algo != "moe":
-            self._check_keys(ALGOS[self.algo], processed[0])
+        self._check_keys(ALGOS[self.algo], processed[0])
+        if self.algo == "moe":
+            if "tasks" not in self.env_kwargs:
+                raise ConfigError(
+                    f"--algo moe needs env_kwargs.tasks (the experts' task set) for {self.env_name}"
+                )
+            if self.n_envs != 1 or self.normalize or self.frame_stack is not None:
+                raise ConfigError(
+                    "--algo moe runs one env per expert: n_envs, normalize and frame_stack are "
+                    "not supported"
+                )
         return processed
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+        """rl_zoo3's envs; for ``--algo moe`` one sub-env per task of ``env_kwargs.tasks``
+        (sub-env ``i`` task ``i``, seeded ``seed + i``), each in ``ContextObservation``."""
+        if self.algo != "moe":
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        from reef_sb3.vec_env import make_task_vec_env
+
+        env_kwargs = dict(self.eval_env_kwargs if eval_env else self.env_kwargs)
+        tasks = finite_tasks(env_kwargs.pop("tasks"))
+        return make_task_vec_env(
+            self.env_name.gym_id, list(tasks), seed=self.seed, env_kwargs=env_kwargs
+        )
+
+    def _preprocess_action_noise(  # type: ignore[override]
+        self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any], env: VecEnv
+    ) -> dict[str, Any]:
+        """rl_zoo3's, plus (``--algo moe``, training) the experts' tasks for the model, which
+        rl_zoo3 builds (or loads) with these keyword arguments."""
+        hyperparams = super()._preprocess_action_noise(hyperparams, saved_hyperparams, env)
+        if self.algo == "moe" and not self.optimize_hyperparameters:
+            hyperparams = {**hyperparams, "tasks": finite_tasks(self.env_kwargs["tasks"])}
+        return hyperparams
 
     def _check_keys(self, algo: type, hyperparams: dict[str, Any]) -> None:
         """Reject hyperparameters ``algo``'s constructor does not take, naming them."""
@@ -205,7 +209,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         super().create_callbacks()
         self.save_freq = save_freq
         resuming = self.resume_dir is not None
-        if self.save_freq > 0 and self.algo != "moe":
+        if self.save_freq > 0:
             self.checkpoint = ReplayCheckpointCallback(
                 max(self.save_freq // self.n_envs, 1), self.save_path
             )
@@ -215,6 +219,12 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         self.monitor_kwargs = {"override_existing": not resuming, **self.monitor_kwargs}
         for callback in self.callbacks:
             if isinstance(callback, MultiTaskEvalCallback):
+                # eval envs built like the training env: its env_kwargs and env_wrapper (the
+                # MoE's experts always see ContextObservation, see create_envs)
+                from reef_sb3.wrappers import ContextObservation
+
+                wrap = ContextObservation if self.algo == "moe" else self.env_wrapper
+                callback.use_training_env(self.env_name.gym_id, self.env_kwargs, wrap)
                 evaluator = callback.evaluator
                 if evaluator.writer.path is None:
                     evaluator.attach_results_file(
@@ -239,9 +249,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
             sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)
         }
         try:
-            if isinstance(model, MoERun):
-                self._learn_moe(model)
-            elif self.resume_dir is None:
+            if self.resume_dir is None:
                 super().learn(model)
             else:
                 self._learn_resumed(model)
@@ -268,103 +276,27 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         print(f"Received {signal.Signals(signum).name}: saving a checkpoint and stopping")
         self.stop_on_signal.signal_received = signum
 
-    def _learn_moe(self, run: MoERun) -> None:
-        """Train the mixture in lock-step chunks; after each chunk evaluate it, save a
-        checkpoint (``rl_model_<steps>_steps.zip``, the mixture artefact, and the experts'
-        newest replay buffers in ``rl_model_replay_buffers_<steps>_steps/``), and stop there
-        if a signal came."""
-        logger = None
-        if self.tensorboard_log:
-            logger = configure(
-                os.path.join(self.tensorboard_log, f"MoE_{os.path.basename(self.save_path)}"),
-                ["tensorboard"],
-            )
-        evaluators = [c.evaluator for c in run.callbacks if isinstance(c, MultiTaskEvalCallback)]
-        resume_from, budget = None, self.n_timesteps
-        if run.resume_path is not None:
-            resume_from = MixtureOfExperts.load(run.resume_path)
-            buffers = _moe_buffer_folder(run.resume_path)
-            for i, expert in enumerate(resume_from.experts):
-                buffer = os.path.join(buffers, f"expert_{i:02d}.pkl")
-                if os.path.exists(buffer):
-                    expert.load_replay_buffer(buffer)
-            budget = resume_from.steps_per_policy + self.n_timesteps
-        written: list[str] = []
-
-        def on_chunk(moe: MixtureOfExperts, steps_per_policy: int) -> None:
-            run.moe, run.steps_per_policy = moe, steps_per_policy
-            for evaluator in evaluators:
-                evaluator.evaluate(moe, steps_per_policy, logger=logger)
-            if steps_per_policy > 0:  # not the untrained mixture
-                written.append(self._save_moe_checkpoint(moe, steps_per_policy, written))
-            if self.stop_on_signal.signal_received is not None:
-                raise KeyboardInterrupt
-
-        hyperparams = {"policy": "MlpPolicy", **run.hyperparams}
-        try:
-            run.moe = train_experts(
-                run.expert_algo,
-                self.env_name.gym_id,
-                run.tasks,
-                steps_per_expert=budget,
-                hyperparams=hyperparams,
-                env_kwargs=run.env_kwargs,
-                chunk_steps=run.chunk_steps,
-                seed=self.seed,
-                on_chunk=on_chunk,
-                tensorboard_log=self.tensorboard_log or None,
-                verbose=self.verbose,
-                resume_from=resume_from,
-                eval_at_start=bool(evaluators),
-            )
-            run.steps_per_policy = run.moe.steps_per_policy
-            for folder in written:  # the final model supersedes the checkpoints' buffers
-                shutil.rmtree(folder, ignore_errors=True)
-        except KeyboardInterrupt:
-            self.stop_on_signal.signal_received = self.stop_on_signal.signal_received or 2
-        finally:
-            if logger is not None:
-                logger.close()
-
-    def _save_moe_checkpoint(
-        self, moe: MixtureOfExperts, steps: int, previous: list[str]
-    ) -> str:
-        """Save the mixture and its experts' replay buffers; drop this run's older buffers.
-        Return the buffer folder."""
-        path = os.path.join(self.save_path, f"rl_model_{steps}_steps.zip")
-        moe.save(path, overwrite=False)
-        folder = _moe_buffer_folder(path)
-        os.makedirs(folder, exist_ok=True)
-        for i, expert in enumerate(moe.experts):
-            if getattr(expert, "replay_buffer", None) is not None:
-                expert.save_replay_buffer(os.path.join(folder, f"expert_{i:02d}.pkl"))
-        for old in previous:
-            shutil.rmtree(old, ignore_errors=True)
-        previous.clear()
-        print(f"Saved mixture checkpoint {path}")
-        return folder
-
     # -- saving ---------------------------------------------------------------------------
     def save_trained_model(self, model: Any) -> None:  # type: ignore[override]
         signum = self.stop_on_signal.signal_received
-        if isinstance(model, MoERun):
-            if model.moe is None:
-                return
-            if signum is None:  # else the chunk's checkpoint is the newest state
-                path = model.moe.save(os.path.join(self.save_path, f"{self.env_name}.zip"))
-                print(f"Saved the mixture of experts to {path}")
-        elif signum is None:
-            super().save_trained_model(model)
-            if self.save_replay_buffer and self.checkpoint is not None:
-                self.checkpoint.drop_buffers()  # replay_buffer.pkl supersedes them
+        if signum is None:
+            keep_buffer = self.save_replay_buffer
+            # The MoE's final buffers (N experts' worth) are not kept, as before the batched
+            # trainer: the final mixture supersedes its checkpoints' buffers.
+            self.save_replay_buffer = keep_buffer and self.algo != "moe"
+            try:
+                super().save_trained_model(model)
+            finally:
+                self.save_replay_buffer = keep_buffer
+            if keep_buffer and self.checkpoint is not None:
+                self.checkpoint.drop_buffers()  # replay_buffer.pkl (or the mixture) supersedes
         else:
             assert self.checkpoint is not None
             self.checkpoint.model = model
             print(f"Saved checkpoint {self.checkpoint.save_now()}")
         if signum is not None:
-            steps = model.steps_per_policy if isinstance(model, MoERun) else model.num_timesteps
             state = {
-                "num_timesteps": int(steps),
+                "num_timesteps": int(model.num_timesteps),
                 "total_timesteps": int(self.n_timesteps),
                 "signal": signal.Signals(signum).name,
             }
@@ -376,11 +308,6 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
     def interrupted(self) -> int | None:
         """The signal number that stopped training, or None."""
         return self.stop_on_signal.signal_received
-
-
-def _moe_buffer_folder(checkpoint: str) -> str:
-    """``rl_model_<k>_steps.zip`` -> ``rl_model_replay_buffers_<k>_steps/`` beside it."""
-    return re.sub(r"rl_model_(\d+)_steps\.zip$", r"rl_model_replay_buffers_\1_steps", checkpoint)
 
 
 def latest_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[str, int]:

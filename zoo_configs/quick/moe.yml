@@ -1,8 +1,8 @@
 # A quick mixture of experts on the fixed grid for `make run`: the settings of quick/ddqn.yml
-# for each of the four experts (50k steps each, 200k in all).
+# for each of the four experts (50k steps each, 200k in all; evaluated every 10k steps per
+# expert).
 ReefGrid-Fixed-v0:
   expert_algo: ddqn
-  chunk_steps: 10000
   n_timesteps: 50000
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=[64, 64])"
@@ -23,4 +23,5 @@ ReefGrid-Fixed-v0:
         train_tasks: reef_grid/train
         test_tasks: reef_grid/test
         n_eval_episodes: 5
+        eval_freq: 10000
         method: moe

@@ -1,0 +1,1219 @@
+"""Train the N experts of a mixture together: one vectorised env, batched acting and updates.
+
+:class:`BatchedExperts` is an SB3 algorithm (an ``OffPolicyAlgorithm``) that trains one
+DQN-family expert per task, as N separate SB3 ``DDQN`` (or ``DQN``) models would, with the same
+hyperparameters and semantics, but in one process and in lock-step:
+
+- **one env per expert** in one ``VecEnv``: sub-env ``i`` runs task ``i`` (for example
+  :func:`reef_sb3.vec_env.make_task_vec_env`, which steps all ``ReefAUV-v0`` vehicles in one
+  PyBullet world);
+- **one batched forward pass to act**: every expert's Q-network is evaluated on its own
+  sub-env's observation at once, then each expert is epsilon-greedy with its own draw;
+- **one batched gradient step** for all N experts: their parameters are stacked
+  (:class:`StackedQNetwork`, weights (N, in, out), biases (N, 1, out)) and evaluated with
+  ``torch.baddbmm``; the loss is the sum of the N experts' Huber losses, so each expert gets
+  exactly its own gradient; each expert's gradient norm is clipped to ``max_grad_norm`` on its
+  own (SB3's ``clip_grad_norm_`` per expert); one ``torch.optim.Adam`` over the stacked
+  tensors is N Adams (Adam is element-wise and the experts step together). On one CPU thread
+  this takes 4.2 ms for 20 × (50 → 128 → 128 → 5) MLPs at batch 64, against 5.9 ms with
+  ``torch.func`` (``stack_module_state`` + ``functional_call`` + ``vmap``) and 22.8 ms for
+  20 separate SB3 updates (``bench/speed_experts.py``); fused Adam is 1.2× foreach Adam;
+- **one stacked replay buffer** (:class:`ExpertReplayBuffer`, SB3's ``ReplayBuffer`` layout
+  with one column per expert) that samples each expert's batch from that expert's column only,
+  with SB3's one-step or n-step semantics.
+
+Each expert keeps its own replay buffer (its column, also exposed as a zero-copy SB3 buffer on
+``expert.replay_buffer``), exploration schedule, target network (copied every
+``target_update_interval`` of its steps), ``learning_starts``, ``train_freq``,
+``gradient_steps`` and learning-rate schedule. The experts take their steps together, so
+their step counters are equal and kept once (``num_timesteps``, ``_n_calls``). Exploration
+and replay sampling draw from the trainer's NumPy generator :attr:`BatchedExperts.rng`
+(seeded with ``seed``).
+
+**Steps are per expert.** ``learn(total_timesteps)`` gives *each* expert ``total_timesteps``
+env steps (the mixture consumes ``n_experts`` times as many), ``num_timesteps`` counts the
+steps of one expert, and ``n_envs`` is 1 (one env per policy): SB3 callbacks that count
+``num_timesteps`` (evaluation every ``eval_freq`` steps, checkpoints every ``save_freq``
+calls) therefore count steps per policy, the x axis of the MoE's learning curves.
+
+The result is a :class:`~reef_sb3.moe.MixtureOfExperts` of N plain SB3 models
+(:attr:`BatchedExperts.mixture`); :meth:`BatchedExperts.save` writes the mixture artefact,
+whose experts each load with ``DDQN.load`` (optimizer state included), and
+:meth:`BatchedExperts.load` continues training from it.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import pathlib
+from collections.abc import Sequence
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.type_aliases import (
+    GymEnv,
+    MaybeCallback,
+    ReplayBufferSamples,
+    RolloutReturn,
+    Schedule,
+    TrainFreq,
+    TrainFrequencyUnit,
+)
+from stable_baselines3.common.utils import LinearSchedule, polyak_update, should_collect_more_steps
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
+from stable_baselines3.dqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
+from torch import nn
+from torch.nn import functional as F
+
+from reef_sb3.ddqn import DDQN
+from reef_sb3.moe.mixture import MixtureOfExperts
+from reef_sb3.moe.resolve import finite_tasks, resolve_algo
+from reef_sb3.tasks import Task, TaskSet
+
+__all__ = [
+    "BatchedExperts",
+    "ExpertReplayBuffer",
+    "StackedQNetwork",
+    "batched_target",
+    "clip_grad_norm_per_expert",
+]
+
+SelfBatchedExperts = TypeVar("SelfBatchedExperts", bound="BatchedExperts")
+
+CONTEXT_ATOL = 1e-6
+"""Tolerance of the check that sub-env ``i``'s observations end with task ``i``'s context."""
+
+
+def batched_target(algo: type) -> str | None:
+    """The TD target the batched trainer computes for expert class ``algo``.
+
+    :return: ``"double"`` for :class:`reef_sb3.DDQN` (and subclasses that keep its
+        ``compute_target``), ``"max"`` for SB3's ``DQN`` (and subclasses that keep its
+        ``train``), None for anything else (e.g. QR-DQN), which cannot be batched.
+    """
+    if not isinstance(algo, type):
+        return None
+    if issubclass(algo, DDQN):
+        return "double" if algo.compute_target is DDQN.compute_target else None
+    if issubclass(algo, DQN):
+        return "max" if algo.train is DQN.train else None
+    return None
+
+
+def clip_grad_norm_per_expert(parameters: Sequence[th.Tensor], max_norm: float) -> th.Tensor:
+    """SB3's ``clip_grad_norm_(expert.parameters(), max_norm)`` for each expert at once.
+
+    :param parameters: stacked parameters whose first dimension is the expert (with ``.grad``).
+    :param max_norm: largest allowed L2 norm of one expert's whole gradient.
+    :return: (N,) the experts' gradient norms before clipping.
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    norms = th.stack([th.linalg.vector_norm(g, dim=tuple(range(1, g.dim()))) for g in grads])
+    total = th.linalg.vector_norm(norms, dim=0)  # (N,), as torch: the norm of the norms
+    coef = th.clamp(max_norm / (total + 1e-6), max=1.0)
+    for g in grads:
+        g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
+    return total
+
+
+# --------------------------------------------------------------------------------------------
+# Stacked networks
+# --------------------------------------------------------------------------------------------
+def _mlp_layers(q_net: nn.Module, name: str) -> tuple[list[nn.Linear], nn.Module | None]:
+    """The linear layers and the activation of an SB3 ``QNetwork`` MLP on flat inputs.
+
+    :raises ValueError: another features extractor or an MLP of another shape.
+    """
+    if not isinstance(getattr(q_net, "features_extractor", None), FlattenExtractor):
+        raise ValueError(
+            f"{name}: batched experts need SB3's MlpPolicy on flat observations (a "
+            f"FlattenExtractor), got {type(getattr(q_net, 'features_extractor', None)).__name__}"
+        )
+    modules = list(q_net.q_net)
+    linears, activations = modules[0::2], modules[1::2]
+    if (
+        not all(isinstance(m, nn.Linear) and m.bias is not None for m in linears)
+        or len(activations) != len(linears) - 1
+        or len({type(a) for a in activations}) > 1
+    ):
+        raise ValueError(
+            f"{name}: batched experts need an MLP of biased Linear layers with one activation "
+            f"type between them (SB3's create_mlp), got {q_net.q_net}"
+        )
+    return linears, (activations[0] if activations else None)
+
+
+class StackedQNetwork(nn.Module):
+    """N MLP Q-networks of one architecture, evaluated together with batched matmuls.
+
+    Layer ``l`` of expert ``i`` is ``weights[l][i]`` (in_l, out_l) (the transpose of its
+    ``nn.Linear.weight``) and ``biases[l][i]`` (1, out_l). :meth:`forward` maps observations
+    (N, batch, obs_dim) to Q-values (N, batch, n_actions): row block ``i`` goes through
+    expert ``i``.
+
+    :param weights: per layer, (N, in, out) tensors.
+    :param biases: per layer, (N, 1, out) tensors.
+    :param activation: the element-wise activation between layers (None for one layer).
+    """
+
+    def __init__(
+        self,
+        weights: Sequence[th.Tensor],
+        biases: Sequence[th.Tensor],
+        activation: nn.Module | None,
+    ) -> None:
+        super().__init__()
+        self.weights = nn.ParameterList([nn.Parameter(w) for w in weights])
+        self.biases = nn.ParameterList([nn.Parameter(b) for b in biases])
+        self.activation = activation
+
+    @classmethod
+    def from_q_nets(cls, q_nets: Sequence[nn.Module]) -> StackedQNetwork:
+        """Stack copies of SB3 ``QNetwork`` parameters (all of one architecture)."""
+        layers = [_mlp_layers(q, f"expert {i}") for i, q in enumerate(q_nets)]
+        shapes = [[tuple(lin.weight.shape) for lin in linears] for linears, _ in layers]
+        if any(s != shapes[0] for s in shapes):
+            raise ValueError(f"the experts' Q-networks differ in shape: {shapes}")
+        with th.no_grad():
+            weights = [
+                th.stack([linears[j].weight.t() for linears, _ in layers]).contiguous()
+                for j in range(len(shapes[0]))
+            ]
+            biases = [
+                th.stack([linears[j].bias[None] for linears, _ in layers]).contiguous()
+                for j in range(len(shapes[0]))
+            ]
+        return cls(weights, biases, copy.deepcopy(layers[0][1]))
+
+    @property
+    def n_experts(self) -> int:
+        """N, the number of stacked networks."""
+        return int(self.weights[0].shape[0])
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """Q-values (N, batch, n_actions) of observations (N, batch, obs_dim)."""
+        x = obs
+        last = len(self.weights) - 1
+        for j, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = th.baddbmm(b, x, w)
+            if j < last and self.activation is not None:
+                x = self.activation(x)
+        return x
+
+    def expert_tensors(self, index: int, tensors: Sequence[th.Tensor]) -> list[th.Tensor]:
+        """Expert ``index``'s slices of per-parameter stacked tensors (parameters, or Adam
+        moments of the same shapes), in its ``q_net.parameters()`` order and layout."""
+        out = []
+        for j, tensor in enumerate(tensors):
+            piece = tensor[index]
+            out.append(piece.t() if j % 2 == 0 else piece[0])
+        return out
+
+    def stacked_parameters(self) -> list[nn.Parameter]:
+        """The parameters in an expert's ``q_net.parameters()`` order: W0, b0, W1, b1, ..."""
+        out: list[nn.Parameter] = []
+        for w, b in zip(self.weights, self.biases, strict=True):
+            out += [w, b]
+        return out
+
+    @th.no_grad()
+    def copy_to(self, q_nets: Sequence[nn.Module]) -> None:
+        """Write expert ``i``'s parameters into ``q_nets[i]`` (SB3 ``QNetwork``)."""
+        stacked = self.stacked_parameters()
+        for i, q_net in enumerate(q_nets):
+            for param, value in zip(
+                q_net.parameters(), self.expert_tensors(i, stacked), strict=True
+            ):
+                param.copy_(value)
+
+
+class StackedQPolicy(nn.Module):
+    """What ``BatchedExperts.policy`` holds: the stacked online and target networks and the
+    Adam optimizer over the online network's stacked parameters.
+
+    :param q_net: online networks.
+    :param q_net_target: target networks (same shapes).
+    :param optimizer_kwargs: ``torch.optim.Adam`` arguments (``lr``, ``betas``, ``eps``,
+        ``weight_decay``, ``amsgrad``), those of the experts' own optimizers.
+    """
+
+    def __init__(
+        self,
+        q_net: StackedQNetwork,
+        q_net_target: StackedQNetwork,
+        optimizer_kwargs: dict[str, Any],
+    ) -> None:
+        super().__init__()
+        self.q_net = q_net
+        self.q_net_target = q_net_target
+        self.q_net_target.requires_grad_(False)
+        params = q_net.stacked_parameters()
+        self.optimizer: th.optim.Optimizer
+        try:  # one fused kernel for all parameters: about 2.5x faster than foreach on CPU
+            self.optimizer = th.optim.Adam(params, fused=True, **optimizer_kwargs)
+        except RuntimeError:  # a device without fused Adam
+            self.optimizer = th.optim.Adam(params, **optimizer_kwargs)
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Train (True) or eval (False) mode, as SB3's ``BasePolicy.set_training_mode``."""
+        self.train(mode)
+
+
+# --------------------------------------------------------------------------------------------
+# Replay buffer
+# --------------------------------------------------------------------------------------------
+class ExpertReplayBuffer(ReplayBuffer):
+    """N experts' replay buffers in one: SB3's ``ReplayBuffer`` storage with one column per
+    expert (arrays ``(buffer_size, n_experts, ...)``), filled by one ``add`` per vec-env step
+    (column ``i`` is sub-env ``i``, expert ``i``'s env), and sampled per expert.
+
+    :meth:`sample` draws ``batch_size`` indices for each expert, uniformly from that expert's
+    filled transitions as SB3's ``ReplayBuffer.sample`` does, and returns
+    ``ReplayBufferSamples`` of shape (n_experts, batch_size, ...): row block ``i`` comes from
+    column ``i`` only. With ``n_steps > 1`` each sample is an n-step return exactly as SB3's
+    ``NStepReplayBuffer`` computes it (``rewards`` the discounted sum, ``discounts``
+    ``gamma ** k`` for the ``k`` steps used, ``dones`` and ``next_observations`` at the last
+    of them); otherwise ``discounts`` is None (the caller's ``gamma``).
+
+    :param buffer_size: capacity of *each* expert's buffer [transitions].
+    :param observation_space: the experts' observation space.
+    :param action_space: the experts' action space.
+    :param device: torch device of the samples.
+    :param n_experts: N, the number of columns.
+    :param optimize_memory_usage: SB3's memory-saving layout (next observation = the
+        following row); not with ``n_steps > 1``.
+    :param handle_timeout_termination: as SB3: a truncated episode (``TimeLimit.truncated``)
+        is not a terminal transition.
+    :param n_steps: steps of the n-step return (1: one-step transitions).
+    :param gamma: discount of the n-step return.
+    :raises ValueError: ``n_steps < 1``, ``n_experts < 1``, or n-step with
+        ``optimize_memory_usage``.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_experts: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_steps: int = 1,
+        gamma: float = 0.99,
+    ) -> None:
+        if int(n_experts) < 1:
+            raise ValueError(f"n_experts must be >= 1, got {n_experts}")
+        if int(n_steps) < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        if n_steps > 1 and optimize_memory_usage:
+            raise ValueError("n-step returns do not support optimize_memory_usage=True (as SB3)")
+        # SB3 divides the size among the envs; each expert gets the whole buffer_size.
+        super().__init__(
+            int(buffer_size) * int(n_experts),
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=int(n_experts),
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.n_steps = int(n_steps)
+        self.gamma = float(gamma)
+
+    @property
+    def n_experts(self) -> int:
+        """N, the number of experts (columns)."""
+        return int(self.n_envs)
+
+    def sample(  # type: ignore[override]
+        self,
+        batch_size: int,
+        env: VecNormalize | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> ReplayBufferSamples:
+        """``batch_size`` transitions per expert, each drawn uniformly from its own column's
+        filled rows as SB3's ``ReplayBuffer.sample`` does (class docstring).
+
+        :param rng: the random generator of the indices (default: a fresh one).
+        """
+        rng = np.random.default_rng() if rng is None else rng
+        shape = (self.n_experts, int(batch_size))
+        if self.optimize_memory_usage and self.full:  # never the row at pos (SB3)
+            batch_inds = (rng.integers(1, self.buffer_size, size=shape) + self.pos) % (
+                self.buffer_size
+            )
+        else:
+            upper = self.buffer_size if self.full and not self.optimize_memory_usage else self.pos
+            batch_inds = rng.integers(0, upper, size=shape)
+        return self._get_samples(batch_inds, env=env)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
+        """The samples at ``batch_inds`` (n_experts, batch): row ``i`` indexes column ``i``."""
+        batch_inds = np.asarray(batch_inds)
+        if batch_inds.ndim != 2 or batch_inds.shape[0] != self.n_experts:
+            raise ValueError(
+                f"batch_inds must have shape ({self.n_experts}, batch), got {batch_inds.shape}"
+            )
+        if self.n_steps > 1:
+            return self._n_step_samples(batch_inds, env)
+        column = np.arange(self.n_experts)[:, None]
+        if self.optimize_memory_usage:
+            next_obs = self.observations[(batch_inds + 1) % self.buffer_size, column]
+        else:
+            next_obs = self.next_observations[batch_inds, column]
+        dones = self.dones[batch_inds, column] * (1 - self.timeouts[batch_inds, column])
+        data = (
+            self._normalize_obs(self.observations[batch_inds, column], env),
+            self.actions[batch_inds, column],
+            self._normalize_obs(next_obs, env),
+            dones[..., None],
+            self._normalize_reward(self.rewards[batch_inds, column][..., None], env),
+        )
+        return ReplayBufferSamples(*(self.to_torch(x, copy=False) for x in data))
+
+    def _n_step_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None
+    ) -> ReplayBufferSamples:
+        """SB3's ``NStepReplayBuffer._get_samples`` with one env index per expert row."""
+        column = np.arange(self.n_experts)[:, None]
+        # The transition at pos - 1 ends the data: count it as truncated while sampling, so no
+        # n-step sum runs on into the oldest transitions (SB3 does the same).
+        last_valid_index = self.pos - 1
+        original_timeouts = self.timeouts[last_valid_index].copy()
+        self.timeouts[last_valid_index] = np.logical_or(
+            original_timeouts, np.logical_not(self.dones[last_valid_index])
+        )
+        try:
+            steps = np.arange(self.n_steps)
+            indices = (batch_inds[..., None] + steps) % self.buffer_size  # (N, batch, n)
+            column3 = column[..., None]
+            rewards_seq = self._normalize_reward(self.rewards[indices, column3], env)
+            done_or_truncated = np.logical_or(
+                self.dones[indices, column3], self.timeouts[indices, column3]
+            )
+            done_idx = np.where(
+                done_or_truncated.any(axis=2), done_or_truncated.argmax(axis=2), self.n_steps - 1
+            )
+            mask = steps <= done_idx[..., None]
+            target_q_discounts = self.gamma ** mask.sum(axis=2, keepdims=True).astype(np.float32)
+            discounts = self.gamma ** np.arange(self.n_steps, dtype=np.float32)
+            n_step_returns = (rewards_seq * discounts * mask).sum(axis=2, keepdims=True)
+            last_indices = (batch_inds + done_idx) % self.buffer_size
+            next_obs = self._normalize_obs(self.next_observations[last_indices, column], env)
+            next_dones = self.dones[last_indices, column][..., None].astype(np.float32)
+            next_timeouts = self.timeouts[last_indices, column][..., None].astype(np.float32)
+            final_dones = next_dones * (1.0 - next_timeouts)
+        finally:
+            self.timeouts[last_valid_index] = original_timeouts
+        obs = self._normalize_obs(self.observations[batch_inds, column], env)
+        return ReplayBufferSamples(
+            observations=self.to_torch(obs, copy=False),
+            actions=self.to_torch(self.actions[batch_inds, column], copy=False),
+            next_observations=self.to_torch(next_obs, copy=False),
+            dones=self.to_torch(final_dones, copy=False),
+            rewards=self.to_torch(n_step_returns, copy=False),
+            discounts=self.to_torch(target_q_discounts, copy=False),
+        )
+
+    _ARRAYS: ClassVar[tuple[str, ...]] = (
+        "observations", "next_observations", "actions", "rewards", "dones", "timeouts",
+    )  # fmt: skip
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle (SB3's ``save_replay_buffer``) only the rows written so far: a checkpoint at
+        step k of a budget-sized buffer holds k rows, not the budget's zeros."""
+        state = dict(vars(self))
+        if not self.full:
+            for key in self._ARRAYS:
+                if isinstance(state.get(key), np.ndarray):
+                    state[key] = state[key][: self.pos].copy()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle, padding the rows of a buffer that was not full back to ``buffer_size``."""
+        self.__dict__.update(state)
+        for key in self._ARRAYS:
+            array = getattr(self, key, None)
+            if isinstance(array, np.ndarray) and array.shape[0] != self.buffer_size:
+                padded = np.zeros((self.buffer_size, *array.shape[1:]), dtype=array.dtype)
+                padded[: array.shape[0]] = array
+                setattr(self, key, padded)
+
+    def expert_buffer(self, index: int) -> ReplayBuffer:
+        """Expert ``index``'s own buffer as a plain SB3 ``ReplayBuffer`` (``NStepReplayBuffer``
+        with ``n_steps > 1``) with ``n_envs=1`` whose arrays are *views* of column ``index``:
+        no copy, it sees every later ``add``. Its ``pos``/``full`` are copies of this buffer's
+        at the call (:meth:`BatchedExperts.mixture` refreshes them); pickling it (SB3's
+        ``save_replay_buffer``) writes that expert's transitions only.
+
+        :raises IndexError: ``index`` outside ``0 .. n_experts - 1``.
+        """
+        if not 0 <= index < self.n_experts:
+            raise IndexError(f"expert index {index} outside 0..{self.n_experts - 1}")
+        cls = NStepReplayBuffer if self.n_steps > 1 else ReplayBuffer
+        view = cls.__new__(cls)
+        state = dict(vars(self))
+        for key in self._ARRAYS:
+            if isinstance(state.get(key), np.ndarray):
+                state[key] = state[key][:, index : index + 1]
+        state["n_envs"] = 1
+        if self.n_steps == 1:  # a plain ReplayBuffer has no n-step fields
+            del state["n_steps"], state["gamma"]
+        view.__dict__.update(state)
+        return view
+
+    def fill_from(self, buffers: Sequence[ReplayBuffer]) -> None:
+        """Copy N single-env SB3 buffers (expert ``i``'s into column ``i``) into this buffer.
+
+        :raises ValueError: a count other than ``n_experts``, or buffers whose size, ``pos``,
+            ``full`` or ``n_envs`` differ from this buffer's layout.
+        """
+        if len(buffers) != self.n_experts:
+            raise ValueError(f"got {len(buffers)} replay buffers for {self.n_experts} experts")
+        for i, buffer in enumerate(buffers):
+            layout = (buffer.buffer_size, buffer.pos, buffer.full, buffer.n_envs)
+            first = (buffers[0].buffer_size, buffers[0].pos, buffers[0].full, 1)
+            if layout != first or buffer.buffer_size != self.buffer_size:
+                raise ValueError(
+                    f"replay buffer {i} has (size, pos, full, n_envs) {layout}; the experts' "
+                    f"buffers must all be ({self.buffer_size}, {first[1]}, {first[2]}, 1)"
+                )
+        for key in self._ARRAYS:
+            target = getattr(self, key, None)
+            if isinstance(target, np.ndarray):
+                for i, buffer in enumerate(buffers):
+                    target[:, i] = getattr(buffer, key)[:, 0]
+        self.pos, self.full = int(buffers[0].pos), bool(buffers[0].full)
+
+
+class _PolicyStepsProgressBar(ProgressBarCallback):
+    """SB3's progress bar counting steps per policy (one per vec-env step)."""
+
+    def _on_step(self) -> bool:
+        self.pbar.update(1)
+        return True
+
+
+# --------------------------------------------------------------------------------------------
+# The trainer
+# --------------------------------------------------------------------------------------------
+_EXPERT_HYPERPARAMETERS: tuple[str, ...] = (
+    "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
+    "train_freq", "gradient_steps", "replay_buffer_class", "replay_buffer_kwargs",
+    "optimize_memory_usage", "n_steps", "target_update_interval", "exploration_fraction",
+    "exploration_initial_eps", "exploration_final_eps", "max_grad_norm", "policy_kwargs",
+)  # fmt: skip
+"""``DQN`` constructor arguments that every expert shares with the trainer."""
+
+
+class BatchedExperts(OffPolicyAlgorithm):
+    """One DQN-family expert per task, trained together (see the module docstring).
+
+    Takes ``DQN``'s arguments (same defaults and meaning, for *each* expert) plus:
+
+    :param policy: the experts' policy: ``"MlpPolicy"`` (or SB3's DQN ``MlpPolicy`` class);
+        observations must be flat (``ContextObservation``'s default).
+    :param env: a ``VecEnv`` whose sub-env ``i`` runs ``tasks[i]`` (checked at the first
+        reset: its observations must end with that task's context), or an env id, made into
+        one with :func:`reef_sb3.vec_env.make_task_vec_env` (seeded with ``seed``); None only
+        to build the model from saved experts (:meth:`from_mixture`; then :meth:`set_env`).
+    :param tasks: the experts' tasks, one per sub-env, in order: a task-set name, YAML path,
+        ``TaskSet``, list of ``Task`` or mapping.
+    :param expert_algo: the experts' class or name: ``"ddqn"`` (default; Double-DQN targets,
+        :meth:`reef_sb3.DDQN.compute_target`) or ``"dqn"`` (SB3's max target). QR-DQN and
+        other algorithms train sequentially: ``train_experts(..., batched=False)``.
+    :param dispatch: the mixture's dispatch rule, ``"nearest"`` or ``"exact"``.
+    :param seed: seeds the trainer (sampling, exploration) and the envs (sub-env ``i`` with
+        ``seed + i``); expert ``i`` is built with ``seed + i``, so its initial network is the
+        one ``expert_algo(policy, env, seed=seed + i)`` would have.
+
+    ``learning_rate`` and the exploration schedule are functions of the progress of each
+    expert through its budget (``learn``'s ``total_timesteps``, per expert), as in SB3.
+
+    :raises ValueError: no tasks or tasks of mixed context lengths; a sub-env count other than
+        the number of tasks; an expert algorithm that cannot be batched; a policy other than an
+        MLP on flat observations or an optimizer other than Adam; ``train_freq`` in episodes;
+        a replay buffer class other than SB3's ``ReplayBuffer``/``NStepReplayBuffer``;
+        non-positive ``buffer_size``, ``batch_size``, ``target_update_interval`` or
+        ``train_freq``, negative ``learning_starts``.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: StackedQPolicy  # type: ignore[assignment]
+    replay_buffer: ExpertReplayBuffer  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        policy: str | type[BasePolicy],
+        env: GymEnv | str | None,
+        tasks: Any,
+        expert_algo: type[DQN] | str = "ddqn",
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 32,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 10_000,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        max_grad_norm: float = 10,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        dispatch: str = "nearest",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self.task_set: TaskSet = finite_tasks(tasks)
+        self.expert_class: type[DQN] = resolve_algo(expert_algo)  # type: ignore[assignment]
+        self._target_kind = batched_target(self.expert_class)
+        if self._target_kind is None:
+            raise ValueError(
+                f"expert_algo {self.expert_class.__name__} cannot be trained batched: "
+                "supported are reef_sb3.DDQN ('ddqn') and SB3's DQN ('dqn'); train other "
+                "experts (e.g. QR-DQN) with train_experts(..., batched=False)"
+            )
+        if replay_buffer_class not in (None, ReplayBuffer, NStepReplayBuffer):
+            raise ValueError(
+                "batched experts store transitions in SB3's ReplayBuffer or NStepReplayBuffer "
+                f"layout; replay_buffer_class={replay_buffer_class!r} is not supported"
+            )
+        for key, value, low in (
+            ("buffer_size", buffer_size, 1),
+            ("batch_size", batch_size, 1),
+            ("target_update_interval", target_update_interval, 1),
+            ("learning_starts", learning_starts, 0),
+        ):
+            if int(value) < low:
+                raise ValueError(f"{key} must be >= {low}, got {value}")
+        if isinstance(env, str):
+            from reef_sb3.vec_env import make_task_vec_env
+
+            env = make_task_vec_env(env, list(self.task_set), seed=seed)
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=(spaces.Discrete,),
+            support_multi_env=True,
+        )
+        if self.env is not None:
+            self._check_env(self.env)
+        self.n_envs = 1  # one env per policy: num_timesteps counts steps per expert
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_fraction = exploration_fraction
+        self.target_update_interval = target_update_interval
+        self.max_grad_norm = max_grad_norm
+        self.dispatch = dispatch
+        self._n_calls = 0
+        self.exploration_rate = 0.0
+        self._synced_at: tuple[int, int, int] | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    # -- set-up ---------------------------------------------------------------------------
+    @property
+    def n_experts(self) -> int:
+        """N, the number of experts (= tasks = sub-envs)."""
+        return len(self.task_set)
+
+    def _check_env(self, env: VecEnv) -> None:
+        if env.num_envs != self.n_experts:
+            raise ValueError(
+                f"the env has {env.num_envs} sub-envs for {self.n_experts} tasks; batched "
+                "experts need one sub-env per task, sub-env i running task i "
+                "(reef_sb3.vec_env.make_task_vec_env)"
+            )
+        space = env.observation_space
+        if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
+            raise ValueError(
+                f"batched experts need flat Box observations (ContextObservation without "
+                f"as_dict) and MlpPolicy, got {space}"
+            )
+        if space.shape[0] < self.task_set[0].context_dim:
+            raise ValueError(
+                f"observations have {space.shape[0]} entries, fewer than the tasks' context "
+                f"length {self.task_set[0].context_dim}"
+            )
+        if any(isinstance(w, VecNormalize) for w in _wrappers(env)):
+            raise ValueError("batched experts do not support VecNormalize")
+
+    def _expert_kwargs(self) -> dict[str, Any]:
+        """The ``DQN`` keyword arguments each expert is built with: the trainer's."""
+        kwargs = {key: copy.deepcopy(getattr(self, key)) for key in _EXPERT_HYPERPARAMETERS}
+        kwargs["stats_window_size"] = self._stats_window_size
+        return kwargs
+
+    def _make_expert(self, index: int) -> DQN:
+        """Expert ``index`` as ``expert_algo(policy, env, seed=seed + index, ...)`` would be
+        (same initial network), with no env and the replay buffer view of its column."""
+        seed = None if self.seed is None else int(self.seed) + index
+        expert = self.expert_class(
+            self.policy_class,
+            None,
+            seed=seed,
+            device=self.device,
+            _init_setup_model=False,
+            **self._expert_kwargs(),
+        )
+        expert.observation_space, expert.action_space, expert.n_envs = (
+            self.observation_space,
+            self.action_space,
+            1,
+        )
+        expert.replay_buffer = self.replay_buffer.expert_buffer(index)
+        expert._setup_model()
+        # SB3 records the buffer class it picked; keep the choice, so that loading the saved
+        # expert picks it again (instead of warning that n_steps is ignored).
+        expert.replay_buffer_class = self.replay_buffer_class
+        expert.replay_buffer_kwargs = copy.deepcopy(self.replay_buffer_kwargs)
+        return expert
+
+    def _setup_model(self, experts: Sequence[DQN] | None = None) -> None:
+        """Build the buffer, the experts (or adopt ``experts``), the stacked networks, Adam
+        and the mixture, then seed the trainer."""
+        self._setup_lr_schedule()
+        self._convert_train_freq()
+        assert isinstance(self.train_freq, TrainFreq)
+        if self.train_freq.unit != TrainFrequencyUnit.STEP or self.train_freq.frequency < 1:
+            raise ValueError(
+                "batched experts train every train_freq steps of every expert: train_freq must "
+                f"be a positive number of steps, got {self.train_freq}"
+            )
+        self.exploration_schedule = LinearSchedule(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+        )
+        kwargs = dict(self.replay_buffer_kwargs)
+        n_steps = self.n_steps
+        if self.replay_buffer_class is NStepReplayBuffer:
+            n_steps = int(kwargs.pop("n_steps", 3))
+            kwargs.pop("gamma", None)
+        elif self.replay_buffer_class is ReplayBuffer:
+            n_steps = 1
+        self.replay_buffer = ExpertReplayBuffer(
+            self.buffer_size,
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            n_experts=self.n_experts,
+            optimize_memory_usage=self.optimize_memory_usage,
+            n_steps=n_steps,
+            gamma=self.gamma,
+            **kwargs,
+        )
+        if experts is None:
+            experts = [self._make_expert(i) for i in range(self.n_experts)]
+        else:
+            experts = list(experts)
+            buffers = [getattr(e, "replay_buffer", None) for e in experts]
+            if all(b is not None and b.size() > 0 for b in buffers):
+                self.replay_buffer.fill_from(buffers)  # type: ignore[arg-type]
+            for i, expert in enumerate(experts):
+                expert.replay_buffer = self.replay_buffer.expert_buffer(i)
+        self.experts: list[DQN] = experts
+        optimizer = experts[0].policy.optimizer
+        if type(optimizer) is not th.optim.Adam:
+            raise ValueError(
+                f"batched experts implement Adam (DQN's default), got {type(optimizer).__name__}"
+            )
+        defaults = optimizer.defaults
+        if defaults.get("maximize") or defaults.get("decoupled_weight_decay"):
+            raise ValueError("batched experts support plain Adam (no maximize, no AdamW)")
+        optimizer_kwargs = {
+            "lr": self.lr_schedule(1),
+            **{k: defaults[k] for k in ("betas", "eps", "weight_decay", "amsgrad")},
+        }
+        self.policy = StackedQPolicy(
+            StackedQNetwork.from_q_nets([e.q_net for e in experts]).to(self.device),
+            StackedQNetwork.from_q_nets([e.q_net_target for e in experts]).to(self.device),
+            optimizer_kwargs,
+        )
+        self.q_net, self.q_net_target = self.policy.q_net, self.policy.q_net_target
+        self._load_optimizer_state(experts)
+        self._mixture = MixtureOfExperts(
+            list(zip(self.task_set, experts, strict=True)), dispatch=self.dispatch
+        )
+        self._synced_at = None
+        self.set_random_seed(self.seed)
+
+    def _load_optimizer_state(self, experts: Sequence[DQN]) -> None:
+        """Stack the experts' Adam state (a loaded or resumed mixture) into the trainer's."""
+        per_expert = [
+            [e.policy.optimizer.state.get(p) for p in e.q_net.parameters()] for e in experts
+        ]
+        flat = [state for states in per_expert for state in states]
+        if not any(flat):
+            return  # fresh experts
+        if not all(flat):
+            raise ValueError("some experts have optimizer state and some have none")
+        steps = sorted({float(state["step"]) for state in flat})
+        if len(steps) > 1:
+            raise ValueError(f"the experts' Adam step counts differ: {steps}")
+        for j, param in enumerate(self.q_net.stacked_parameters()):
+            state = {"step": th.tensor(steps[0], dtype=th.float32, device=param.device)}
+            for key in per_expert[0][j]:
+                if key != "step":
+                    pieces = [states[j][key].to(param.device) for states in per_expert]
+                    stacked = [p.t() if j % 2 == 0 else p[None] for p in pieces]
+                    state[key] = th.stack(stacked).contiguous()
+            self.policy.optimizer.state[param] = state
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """SB3's seeding (torch, NumPy, the action space, the env: sub-env ``i`` gets
+        ``seed + i``) plus :attr:`rng`, the trainer's generator for exploration and replay
+        sampling."""
+        super().set_random_seed(seed)
+        self.rng = np.random.default_rng(seed)
+
+    # -- env ------------------------------------------------------------------------------
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use ``env`` (sub-env ``i`` running task ``i``) from now on; ``n_envs`` stays 1.
+
+        :raises ValueError: a sub-env count other than the number of tasks, other spaces.
+        """
+        env = self._wrap_env(env, self.verbose)
+        self._check_env(env)
+        if env.observation_space != self.observation_space or env.action_space != self.action_space:
+            raise ValueError(
+                f"the env's spaces ({env.observation_space}, {env.action_space}) differ from "
+                f"the experts' ({self.observation_space}, {self.action_space})"
+            )
+        if force_reset:
+            self._last_obs = None
+        self.env = env
+
+    def _check_task_order(self, obs: np.ndarray) -> None:
+        d = self.task_set[0].context_dim
+        contexts = np.stack([t.context for t in self.task_set])
+        wrong = np.flatnonzero(~np.all(np.abs(obs[:, -d:] - contexts) <= CONTEXT_ATOL, axis=1))
+        if wrong.size:
+            i = int(wrong[0])
+            raise ValueError(
+                f"sub-env {i} shows the context {obs[i, -d:].tolist()}, but expert {i} is "
+                f"task {self.task_set[i].name!r} with context {contexts[i].tolist()}: sub-env i "
+                "must run task i, with the context visible (ContextObservation)"
+            )
+
+    # -- training -------------------------------------------------------------------------
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        if int(total_timesteps) < 1:
+            raise ValueError(
+                f"total_timesteps (steps per expert) must be >= 1, got {total_timesteps}"
+            )
+        total, callback = super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._check_task_order(np.asarray(self._last_obs))
+        return total, callback
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        """SB3's, with progress bars counting steps per policy."""
+        callback = super()._init_callback(callback, progress_bar)
+        stack = [callback]
+        while stack:
+            item = stack.pop()
+            if type(item) is ProgressBarCallback:
+                item.__class__ = _PolicyStepsProgressBar
+            if isinstance(item, CallbackList):
+                stack.extend(item.callbacks)
+        return callback
+
+    def learn(
+        self: SelfBatchedExperts,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MoE",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfBatchedExperts:
+        """Train every expert for ``total_timesteps`` env steps of its own (steps per policy;
+        the mixture takes ``n_experts`` times as many). Callbacks see ``num_timesteps`` in
+        steps per policy, and ``self.predict`` is the mixture's.
+
+        :raises ValueError: ``total_timesteps < 1``; sub-env observations whose context is not
+            their task's.
+        """
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _greedy_actions(self, obs: np.ndarray) -> np.ndarray:
+        """(N,) each expert's greedy action on its own sub-env's observation (N, obs_dim)."""
+        with th.no_grad():
+            q = self.q_net(th.as_tensor(obs, dtype=th.float32, device=self.device)[:, None])
+        return q.argmax(dim=2)[:, 0].cpu().numpy()
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each expert's action: uniform before ``learning_starts``, then epsilon-greedy
+        (its own draw against ``exploration_rate``) on one batched forward pass."""
+        n, n_actions = self.n_experts, int(self.action_space.n)  # type: ignore[attr-defined]
+        if self.num_timesteps < learning_starts:
+            actions = self.rng.integers(n_actions, size=n)
+        else:
+            actions = self._greedy_actions(self._last_obs)  # type: ignore[arg-type]
+            explore = self.rng.random(n) < self.exploration_rate
+            if explore.any():
+                actions[explore] = self.rng.integers(n_actions, size=int(explore.sum()))
+        return actions, actions
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: Any = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        """SB3's ``collect_rollouts`` for N experts stepping together: one vec-env step is one
+        step of every expert, so ``num_timesteps`` grows by 1 per step, and the rollout
+        (``train_freq`` steps) and its ``RolloutReturn`` count steps per expert."""
+        self.policy.set_training_mode(False)
+        num_collected_steps, num_collected_episodes = 0, 0
+        callback.on_rollout_start()
+        continue_training = True
+        while should_collect_more_steps(train_freq, num_collected_steps, num_collected_episodes):
+            actions, buffer_actions = self._sample_action(learning_starts)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += 1
+            num_collected_steps += 1
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return RolloutReturn(num_collected_steps, num_collected_episodes, False)
+            self._update_info_buffer(infos, dones)
+            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._on_step()
+            for done in dones:
+                if done:
+                    num_collected_episodes += 1
+                    self._episode_num += 1
+                    if log_interval is not None and self._episode_num % log_interval == 0:
+                        self.dump_logs()
+        callback.on_rollout_end()
+        return RolloutReturn(num_collected_steps, num_collected_episodes, continue_training)
+
+    def _on_step(self) -> None:
+        """After each step: the experts' hard (or Polyak) target update every
+        ``target_update_interval`` of their steps, and their exploration rate."""
+        self._n_calls += 1
+        if self._n_calls % self.target_update_interval == 0:
+            polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
+        self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+        """TD targets (N, batch, 1) of stacked samples: ``r + (1 - done) * discount *
+        Q_target(s', a')`` with ``a' = argmax_a Q_online(s', a)`` for DDQN experts (as
+        :meth:`reef_sb3.DDQN.compute_target`) or the target network's max for DQN experts;
+        ``discount`` is the n-step buffer's ``discounts`` or ``gamma``."""
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        with th.no_grad():
+            next_q_target = self.q_net_target(replay_data.next_observations)
+            if self._target_kind == "double":
+                next_actions = self.q_net(replay_data.next_observations).argmax(dim=2, keepdim=True)
+                next_q = th.gather(next_q_target, dim=2, index=next_actions)
+            else:
+                next_q = next_q_target.max(dim=2, keepdim=True).values
+            return replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
+
+    def gradient_step(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+        """One update of every expert on its own (batch,) rows of ``replay_data`` (N, batch):
+        Huber loss against :meth:`td_target`, backward, per-expert gradient clipping, Adam.
+
+        :return: (N,) the experts' losses (detached).
+        """
+        target = self.td_target(replay_data)
+        current = th.gather(self.q_net(replay_data.observations), 2, replay_data.actions.long())
+        losses = F.smooth_l1_loss(current, target, reduction="none").mean(dim=(1, 2))
+        self.policy.optimizer.zero_grad()
+        losses.sum().backward()  # the experts share no parameters: each gets its own gradient
+        clip_grad_norm_per_expert(self.q_net.stacked_parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+        return losses.detach()
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """``gradient_steps`` batched updates of all experts (``DQN.train`` for each)."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses = [
+            self.gradient_step(
+                self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, rng=self.rng)
+            )
+            for _ in range(gradient_steps)
+        ]
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(th.stack(losses).mean()))
+
+    # -- the mixture ----------------------------------------------------------------------
+    def _sync_experts(self, optimizer_state: bool = False) -> None:
+        """Write the trainer's state into the N SB3 experts: networks, counters, learning
+        rate, replay-buffer positions, last observations, and optionally Adam's moments."""
+        self.q_net.copy_to([e.q_net for e in self.experts])
+        self.q_net_target.copy_to([e.q_net_target for e in self.experts])
+        lr = self.policy.optimizer.param_groups[0]["lr"]
+        for i, expert in enumerate(self.experts):
+            for key in ("num_timesteps", "_n_calls", "_n_updates", "_episode_num",
+                        "exploration_rate", "_current_progress_remaining", "_total_timesteps",
+                        "_num_timesteps_at_start"):  # fmt: skip
+                setattr(expert, key, getattr(self, key))
+            for group in expert.policy.optimizer.param_groups:
+                group["lr"] = lr
+            buffer = expert.replay_buffer
+            assert buffer is not None
+            buffer.pos, buffer.full = self.replay_buffer.pos, self.replay_buffer.full
+            if isinstance(self._last_obs, np.ndarray):
+                expert._last_obs = self._last_obs[i : i + 1].copy()  # type: ignore[assignment]
+            if self._last_episode_starts is not None:
+                expert._last_episode_starts = self._last_episode_starts[i : i + 1].copy()
+        if optimizer_state:
+            self._save_optimizer_state()
+        self._synced_at = self._sync_stamp()
+
+    def _save_optimizer_state(self) -> None:
+        """Write each expert's slices of the stacked Adam state into its own optimizer."""
+        stacked = self.q_net.stacked_parameters()
+        states = [self.policy.optimizer.state.get(p) for p in stacked]
+        if any(s is None for s in states):
+            return  # never stepped
+        keys = [k for k in states[0] if k != "step"]
+        for i, expert in enumerate(self.experts):
+            moments = {k: self.q_net.expert_tensors(i, [s[k] for s in states]) for k in keys}  # type: ignore[index]
+            for j, param in enumerate(expert.q_net.parameters()):
+                state = {"step": states[j]["step"].detach().clone().cpu()}  # type: ignore[index]
+                state.update({k: moments[k][j].detach().clone().contiguous() for k in keys})
+                expert.policy.optimizer.state[param] = state
+
+    def _sync_stamp(self) -> tuple[int, int, int]:
+        """Changes whenever the trainer's state does: a step, its ``_on_step``, an update."""
+        return self.num_timesteps, self._n_calls, self._n_updates
+
+    @property
+    def mixture(self) -> MixtureOfExperts:
+        """The experts as a :class:`MixtureOfExperts` of SB3 models, up to date with the
+        trainer (networks, counters, replay-buffer views); the same object on every call."""
+        if self._synced_at != self._sync_stamp():
+            self._sync_experts()
+        return self._mixture
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The mixture's ``predict``: each observation goes to the expert its context picks."""
+        return self.mixture.predict(observation, state, episode_start, deterministic)
+
+    # -- save / load ----------------------------------------------------------------------
+    def save(  # type: ignore[override]
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Any = None,
+        include: Any = None,
+    ) -> None:
+        """Write the mixture artefact (:meth:`MixtureOfExperts.save`; ``.zip`` is appended when
+        ``path`` has no suffix): N SB3 expert zips with their networks, Adam state and
+        counters. Replay buffers are not included: :meth:`save_replay_buffer`.
+
+        :param exclude: unused (SB3's signature): every expert is saved whole.
+        :param include: unused (SB3's signature).
+        """
+        if not isinstance(path, str | pathlib.Path):
+            raise TypeError(f"BatchedExperts.save needs a file path, got {type(path).__name__}")
+        self._sync_experts(optimizer_state=True)
+        self._mixture.save(path)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfBatchedExperts],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfBatchedExperts:
+        """Continue training a saved mixture (:meth:`save`, or any mixture of DDQN/DQN
+        experts): :meth:`MixtureOfExperts.load` and then :meth:`from_mixture`.
+
+        :param kwargs: hyperparameters to change, as SB3's ``load`` (``tasks`` and
+            ``expert_algo``, if given, must match the artefact).
+        """
+        if not isinstance(path, str | pathlib.Path):
+            raise TypeError(f"BatchedExperts.load needs a file path, got {type(path).__name__}")
+        mixture = MixtureOfExperts.load(path, device=device, custom_objects=custom_objects)
+        return cls.from_mixture(mixture, env=env, device=device, **kwargs)
+
+    @classmethod
+    def from_mixture(
+        cls: type[SelfBatchedExperts],
+        mixture: MixtureOfExperts,
+        env: GymEnv | None = None,
+        **kwargs: Any,
+    ) -> SelfBatchedExperts:
+        """A trainer that continues ``mixture``'s experts (they become the trainer's experts):
+        their networks, target networks, Adam moments and step counters, and their replay
+        buffers when every expert has a non-empty one. Hyperparameters come from the experts
+        (they must agree), overridden by ``kwargs``.
+
+        :raises ValueError: experts of different classes, hyperparameters, step counts or
+            network shapes; ``tasks``/``expert_algo``/``policy_kwargs`` in ``kwargs`` that do
+            not match the mixture.
+        """
+        experts = list(mixture.experts)
+        algo = type(experts[0])
+        if any(type(e) is not algo for e in experts):
+            raise ValueError(
+                f"the experts have different classes: {sorted({type(e).__name__ for e in experts})}"
+            )
+        tasks = TaskSet(
+            "mixture", [Task(n, c) for n, c in zip(mixture.names, mixture.contexts, strict=True)]
+        )
+        given_tasks = kwargs.pop("tasks", None)
+        if given_tasks is not None and list(finite_tasks(given_tasks)) != list(tasks):
+            raise ValueError(
+                f"the mixture's experts are {list(tasks.names)}, the given tasks are "
+                f"{list(finite_tasks(given_tasks).names)}"
+            )
+        given_algo = kwargs.pop("expert_algo", None)
+        if given_algo is not None and resolve_algo(given_algo) is not algo:
+            raise ValueError(f"the mixture's experts are {algo.__name__}, not {given_algo!r}")
+        given_policy_kwargs = kwargs.pop("policy_kwargs", None)
+        if given_policy_kwargs is not None and given_policy_kwargs != experts[0].policy_kwargs:
+            raise ValueError(
+                f"the policy_kwargs {given_policy_kwargs} differ from the experts' "
+                f"{experts[0].policy_kwargs}"
+            )
+        kwargs.pop("policy", None)
+        hyperparams: dict[str, Any] = {}
+        for key in _EXPERT_HYPERPARAMETERS:
+            values = [getattr(e, key) for e in experts]
+            simple = all(isinstance(v, int | float | str | tuple | type(None)) for v in values)
+            if simple and any(v != values[0] for v in values):
+                raise ValueError(f"the experts' {key} differ: {values}")
+            hyperparams[key] = copy.deepcopy(values[0])
+        hyperparams["stats_window_size"] = experts[0]._stats_window_size
+        # SB3 fills in the buffer class it picked (and n-step kwargs): back to the choice.
+        if hyperparams["replay_buffer_class"] in (ReplayBuffer, NStepReplayBuffer):
+            buffer_kwargs = dict(hyperparams["replay_buffer_kwargs"])
+            if hyperparams["replay_buffer_class"] is NStepReplayBuffer:
+                hyperparams["n_steps"] = int(buffer_kwargs.pop("n_steps", 3))
+                buffer_kwargs.pop("gamma", None)
+            hyperparams["replay_buffer_class"] = None
+            hyperparams["replay_buffer_kwargs"] = buffer_kwargs
+        counts = {int(e.num_timesteps) for e in experts}
+        if len(counts) != 1:
+            raise ValueError(f"the experts have taken different numbers of steps: {sorted(counts)}")
+        hyperparams.update(kwargs)
+        trainer = cls(
+            experts[0].policy_class,
+            env,
+            tasks,
+            expert_algo=algo,
+            dispatch=mixture.dispatch,
+            _init_setup_model=False,
+            **hyperparams,
+        )
+        if trainer.env is None:
+            trainer.observation_space = experts[0].observation_space
+            trainer.action_space = experts[0].action_space
+        for key in ("num_timesteps", "_n_calls", "_n_updates", "_episode_num", "exploration_rate",
+                    "_current_progress_remaining", "_total_timesteps"):  # fmt: skip
+            setattr(trainer, key, getattr(experts[0], key))
+        trainer._setup_model(experts=experts)
+        return trainer
+
+    def load_replay_buffer(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        truncate_last_traj: bool = True,
+    ) -> None:
+        """Load the stacked buffer written by :meth:`save_replay_buffer` (a checkpoint's).
+
+        :raises ValueError: the file holds another kind of buffer or another expert count.
+        """
+        super().load_replay_buffer(path, truncate_last_traj)
+        buffer = self.replay_buffer
+        if not isinstance(buffer, ExpertReplayBuffer) or buffer.n_experts != self.n_experts:
+            raise ValueError(
+                f"{path} does not hold the replay buffers of {self.n_experts} batched experts "
+                f"(found {type(buffer).__name__})"
+            )
+        for i, expert in enumerate(self.experts):
+            expert.replay_buffer = buffer.expert_buffer(i)
+        self._synced_at = None
+
+
+def _wrappers(env: VecEnv) -> list[VecEnv]:
+    """``env`` and every ``VecEnv`` it wraps."""
+    out = [env]
+    while hasattr(out[-1], "venv"):
+        out.append(out[-1].venv)
+    return out

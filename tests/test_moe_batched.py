@@ -1,0 +1,331 @@
+"""BatchedExperts: N experts trained together equal N separate SB3 learners; save, load, errors."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DQN
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.monitor import Monitor
+
+import reef_sb3  # noqa: F401  (registers the env ids)
+from reef_sb3.ddqn import DDQN
+from reef_sb3.moe import BatchedExperts, MixtureOfExperts
+from reef_sb3.tasks import task_set
+from reef_sb3.vec_env import make_task_vec_env
+from reef_sb3.wrappers import ContextObservation
+
+GRID_ID = "ReefGrid-Fixed-v0"
+TASKS = task_set("reef_grid/train")
+
+
+def grid_env(seed: int = 0, tasks: Any = TASKS) -> Any:
+    return make_task_vec_env(GRID_ID, list(tasks), seed=seed)
+
+
+def silent(model: Any) -> Any:
+    model.set_logger(configure(None, []))
+    return model
+
+
+# ------------------------------------------------------------------------------------------
+# One batched update = N separate DDQN/DQN updates
+# ------------------------------------------------------------------------------------------
+def reference_update(model: DQN, data: Any, double: bool) -> None:
+    """Today's ``DDQN.train`` / SB3 ``DQN.train`` body for one sampled batch."""
+    if double:
+        target = model.compute_target(data)
+    else:
+        with th.no_grad():
+            discounts = data.discounts if data.discounts is not None else model.gamma
+            next_q = model.q_net_target(data.next_observations).max(dim=1).values[:, None]
+            target = data.rewards + (1 - data.dones) * discounts * next_q
+    current = th.gather(model.q_net(data.observations), dim=1, index=data.actions.long())
+    loss = F.smooth_l1_loss(current, target)
+    model.policy.optimizer.zero_grad()
+    loss.backward()
+    th.nn.utils.clip_grad_norm_(model.policy.parameters(), model.max_grad_norm)
+    model.policy.optimizer.step()
+
+
+@pytest.mark.parametrize(("algo", "n_steps"), [(DDQN, 3), (DQN, 1)])
+def test_batched_updates_equal_separate_updates_on_the_same_batches(algo, n_steps):
+    n, size, batch, k_updates = len(TASKS), 120, 16, 12
+    hyper = {
+        "learning_rate": lambda progress: 2e-3 * progress,  # a schedule, applied per update
+        "buffer_size": size,
+        "batch_size": batch,
+        "n_steps": n_steps,
+        "gamma": 0.9,
+        "target_update_interval": 5,
+        "max_grad_norm": 0.5,  # small enough to clip
+        "policy_kwargs": {"net_arch": [16, 16]},
+    }
+    trainer = silent(BatchedExperts("MlpPolicy", grid_env(), TASKS, expert_algo=algo, seed=7,
+                                    **hyper))  # fmt: skip
+    references = [
+        silent(
+            algo(
+                "MlpPolicy",
+                Monitor(ContextObservation(gym.make(GRID_ID, context=t.context))),
+                seed=7 + i,
+                **hyper,
+            )
+        )  # fmt: skip
+        for i, t in enumerate(TASKS)
+    ]
+    for expert, reference in zip(trainer.experts, references, strict=True):  # same start
+        for p, q in zip(expert.policy.parameters(), reference.policy.parameters(), strict=True):
+            assert th.equal(p, q)
+
+    # 1.5 buffers of random transitions with terminations and truncations (wrap-around).
+    rng = np.random.default_rng(0)
+    dim = trainer.observation_space.shape[0]
+    for _ in range(size + size // 2):
+        obs = rng.normal(size=(n, dim)).astype(np.float32)
+        next_obs = rng.normal(size=(n, dim)).astype(np.float32)
+        actions, rewards = rng.integers(3, size=n), rng.normal(size=n).astype(np.float32)
+        dones = rng.random(n) < 0.15
+        infos = [{"TimeLimit.truncated": bool(d and rng.random() < 0.5)} for d in dones]
+        trainer.replay_buffer.add(obs, next_obs, actions, rewards, dones, infos)
+        for i, reference in enumerate(references):
+            row = slice(i, i + 1)
+            reference.replay_buffer.add(
+                obs[row], next_obs[row], actions[row], rewards[row], dones[row], infos[row]
+            )
+
+    for step in range(k_updates):
+        inds = rng.integers(size, size=(n, batch))
+        stacked = trainer.replay_buffer._get_samples(inds)
+        progress = 1 - step / k_updates
+        for model in (trainer, *references):
+            model._current_progress_remaining = progress
+            model._update_learning_rate(model.policy.optimizer)
+        trainer.gradient_step(stacked)
+        trainer._on_step()  # target copy every 5 calls
+        for i, reference in enumerate(references):
+            data = reference.replay_buffer._get_samples(inds[i])
+            for field in data._fields:  # the stacked buffer samples SB3's transitions
+                a, b = getattr(stacked, field), getattr(data, field)
+                assert (a is None) == (b is None), field
+                if a is not None:
+                    assert th.equal(a[i], b), field
+            reference_update(reference, data, double=algo is DDQN)
+            reference._on_step()
+
+    state = trainer.policy.optimizer.state
+    online, target = trainer.q_net.stacked_parameters(), trainer.q_net_target.stacked_parameters()
+    for i, reference in enumerate(references):
+        pairs = [
+            (trainer.q_net.expert_tensors(i, online), reference.q_net.parameters()),
+            (trainer.q_net.expert_tensors(i, target), reference.q_net_target.parameters()),
+        ]
+        for ours, theirs in pairs:
+            for a, b in zip(ours, theirs, strict=True):
+                th.testing.assert_close(a, b, atol=1e-5, rtol=0)
+        moments = trainer.q_net.expert_tensors(i, [state[p]["exp_avg"] for p in online])
+        reference_state = reference.policy.optimizer.state
+        for a, p in zip(moments, reference.q_net.parameters(), strict=True):
+            th.testing.assert_close(a, reference_state[p]["exp_avg"], atol=1e-6, rtol=0)
+    # the networks moved and the targets were copied, so the comparison has teeth
+    fresh, trained = algo("MlpPolicy", references[0].env, seed=7, **hyper), references[0]
+    pairs = zip(fresh.q_net.parameters(), trained.q_net.parameters(), strict=True)
+    assert max(float((a - b).abs().max().detach()) for a, b in pairs) > 1e-3
+    pairs = zip(fresh.q_net_target.parameters(), trained.q_net_target.parameters(), strict=True)
+    assert not all(th.equal(a, b) for a, b in pairs)
+
+
+# ------------------------------------------------------------------------------------------
+# Learning, save and load
+# ------------------------------------------------------------------------------------------
+LEARN_STEPS = 10_000
+LEARN_HYPERPARAMS = {
+    "policy_kwargs": {"net_arch": [64, 64]},
+    "learning_rate": 1e-3,
+    "learning_starts": 500,
+    "batch_size": 64,
+    "target_update_interval": 250,
+    "exploration_fraction": 0.3,
+    "n_steps": 3,
+    "buffer_size": LEARN_STEPS,
+}
+
+
+@pytest.fixture(scope="module")
+def learned() -> tuple[BatchedExperts, float, float]:
+    """The four fixed-grid experts after 10k steps each, and the train-set mean return of the
+    mixture before and after (3 episodes per task)."""
+    from reef_sb3.evaluation import MultiTaskEvaluator
+
+    trainer = BatchedExperts("MlpPolicy", grid_env(), TASKS, seed=0, **LEARN_HYPERPARAMS)
+    evaluator = MultiTaskEvaluator(GRID_ID, TASKS, n_eval_episodes=3)
+    before = evaluator.evaluate(trainer, 0)["train"]["mean_return"]
+    trainer.learn(LEARN_STEPS)
+    after = evaluator.evaluate(trainer, LEARN_STEPS)["train"]["mean_return"]
+    evaluator.close()
+    return trainer, before, after
+
+
+def test_batched_experts_learn_the_fixed_grid(learned):
+    trainer, before, after = learned
+    print(f"fixed grid, 4 experts x {LEARN_STEPS} steps: mean return {before} -> {after}")
+    assert before <= 0  # the untrained mixture wanders or collides
+    assert after >= 250  # 1040 solves a task; 250 means at least one solved
+    assert trainer.num_timesteps == LEARN_STEPS and trainer.mixture.total_steps == 4 * LEARN_STEPS
+    assert trainer._n_updates == (LEARN_STEPS - 500) // 4  # one update per rollout past 500
+
+
+def test_saved_experts_load_as_plain_ddqn_and_act_as_the_trainer(learned, tmp_path):
+    trainer, _, _ = learned
+    path = tmp_path / "moe.zip"
+    trainer.save(path)
+    obs = grid_env(seed=5).reset()  # (4, 353): sub-env i shows task i
+    loaded = []
+    with zipfile.ZipFile(path) as archive:
+        for i in range(len(TASKS)):
+            expert = DDQN.load(io.BytesIO(archive.read(f"experts/{i:03d}.zip")), device="cpu")
+            loaded.append(expert)
+            assert expert.num_timesteps == LEARN_STEPS and expert.n_steps == 3
+            ours = trainer.q_net.expert_tensors(i, trainer.q_net.stacked_parameters())
+            for a, b in zip(ours, expert.q_net.parameters(), strict=True):
+                assert th.equal(a, b)
+            state = trainer.policy.optimizer.state
+            moments = [state[p]["exp_avg_sq"] for p in trainer.q_net.stacked_parameters()]
+            first = next(iter(expert.q_net.parameters()))
+            assert th.equal(trainer.q_net.expert_tensors(i, moments)[0],
+                            expert.policy.optimizer.state[first]["exp_avg_sq"])  # fmt: skip
+    actions, _ = trainer.predict(obs, deterministic=True)
+    singles = [int(e.predict(obs[i], deterministic=True)[0]) for i, e in enumerate(loaded)]
+    np.testing.assert_array_equal(actions, singles)
+    np.testing.assert_array_equal(actions, trainer._greedy_actions(obs))  # the acting network
+    mixture = MixtureOfExperts.load(path)
+    np.testing.assert_array_equal(mixture.predict(obs, deterministic=True)[0], actions)
+    assert mixture.names == TASKS.names
+
+
+def test_a_loaded_trainer_continues_with_its_replay_buffer(learned, tmp_path):
+    trainer, _, _ = learned
+    trainer.save(tmp_path / "ckpt.zip")
+    trainer.save_replay_buffer(tmp_path / "buffer.pkl")
+    resumed = BatchedExperts.load(tmp_path / "ckpt.zip", env=grid_env(seed=3), tasks=TASKS)
+    resumed.load_replay_buffer(tmp_path / "buffer.pkl")
+    for column in range(len(TASKS)):  # each expert's buffer is its own column
+        np.testing.assert_array_equal(
+            resumed.experts[column].replay_buffer.observations[:, 0],
+            trainer.replay_buffer.observations[:, column],
+        )
+    assert resumed.num_timesteps == LEARN_STEPS and resumed.exploration_rate == 0.05
+    resumed.learn(100, reset_num_timesteps=False)
+    assert resumed.num_timesteps == LEARN_STEPS + 100
+    assert resumed._n_updates == trainer._n_updates + 25
+    step = next(iter(resumed.policy.optimizer.state.values()))["step"]
+    assert int(step) == resumed._n_updates  # Adam's own count went on too
+    assert resumed.replay_buffer.full and resumed.replay_buffer.pos == 100
+    with pytest.raises(ValueError, match="experts are .*'red'.*given tasks are"):
+        BatchedExperts.load(tmp_path / "ckpt.zip", tasks="reef_grid/test")
+
+
+def test_the_trainer_drives_sb3_callbacks_in_steps_per_expert(tmp_path):
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from reef_sb3.evaluation import MultiTaskEvalCallback
+
+    evaluation = MultiTaskEvalCallback(env_id=GRID_ID, train_tasks=TASKS, n_eval_episodes=1,
+                                       eval_freq=100, verbose=0)  # fmt: skip
+    checkpoints = CheckpointCallback(100, str(tmp_path), name_prefix="rl_model")
+    trainer = BatchedExperts("MlpPolicy", grid_env(), TASKS, learning_starts=50,
+                             policy_kwargs={"net_arch": [16]})  # fmt: skip
+    trainer.learn(300, callback=[evaluation, checkpoints])
+    assert evaluation.evaluator.results.timesteps.tolist() == [0, 100, 200, 300]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "rl_model_100_steps.zip", "rl_model_200_steps.zip", "rl_model_300_steps.zip",
+    ]  # fmt: skip
+    assert MixtureOfExperts.load(tmp_path / "rl_model_200_steps.zip").steps_per_policy == 200
+
+
+def test_train_experts_trains_batched_by_default_and_qrdqn_sequentially():
+    from sb3_contrib import QRDQN
+
+    from reef_sb3.moe import train_experts
+
+    two = {"red": [1, 0, 0, 0, 0, 0], "grey": [0, 0, 0, 0, 0, 1]}
+    kwargs = {"learning_starts": 32, "policy_kwargs": {"net_arch": [16]}}
+    ddqn = train_experts("ddqn", GRID_ID, two, 64, hyperparams=kwargs, chunk_steps=32)
+    assert [type(e) for e in ddqn.experts] == [DDQN, DDQN]
+    assert all(e.get_env() is None for e in ddqn.experts)  # trained by one BatchedExperts
+    qr = train_experts("qrdqn", GRID_ID, two, 64, hyperparams=kwargs, chunk_steps=32)
+    assert all(isinstance(e, QRDQN) for e in qr.experts)
+    with pytest.raises(ValueError, match="QRDQN experts cannot be trained batched"):
+        train_experts("qrdqn", GRID_ID, two, 64, hyperparams=kwargs, batched=True)
+
+
+# ------------------------------------------------------------------------------------------
+# Bad input
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("tasks", "kwargs", "error", "match"),
+    [
+        ({}, {}, ValueError, "is empty"),
+        ({"a": [1, 0, 0, 0, 0, 0], "b": [0, 1, 0]}, {}, ValueError, "mixes context lengths"),
+        (TASKS, {"expert_algo": "ppo2"}, ValueError, "unknown algorithm 'ppo2'"),
+        (TASKS, {"expert_algo": "qrdqn"}, ValueError, "QRDQN cannot be trained batched"),
+        (TASKS, {"train_freq": (1, "episode")}, ValueError, "positive number of steps"),
+        (TASKS, {"batch_size": 0}, ValueError, "batch_size must be >= 1"),
+        (TASKS, {"policy_kwargs": {"optimizer_class": th.optim.SGD}}, ValueError, "Adam"),
+        (task_set("reef_grid/test"), {}, ValueError, "2 tasks"),
+    ],
+)
+def test_bad_arguments_raise_clear_errors(tasks, kwargs, error, match):
+    with pytest.raises(error, match=match):
+        BatchedExperts("MlpPolicy", grid_env(), tasks, **kwargs)
+
+
+def test_sub_envs_must_run_their_own_tasks_and_budgets_must_be_positive():
+    shuffled = [TASKS[1], TASKS[0], TASKS[2], TASKS[3]]
+    trainer = BatchedExperts("MlpPolicy", grid_env(tasks=shuffled), TASKS)
+    with pytest.raises(ValueError, match="sub-env 0 shows the context .* task 'red'"):
+        trainer.learn(10)
+    with pytest.raises(ValueError, match="total_timesteps .* must be >= 1, got 0"):
+        BatchedExperts("MlpPolicy", grid_env(), TASKS).learn(0)
+    dict_env = make_task_vec_env(GRID_ID, list(TASKS), wrapper_kwargs={"as_dict": True})
+    with pytest.raises(ValueError, match="flat Box observations"):
+        BatchedExperts("MultiInputPolicy", dict_env, TASKS)
+
+
+def test_a_partly_filled_buffer_pickles_only_its_rows(tmp_path):
+    trainer = BatchedExperts("MlpPolicy", grid_env(), TASKS, buffer_size=5000, learning_starts=50,
+                             policy_kwargs={"net_arch": [16]})  # fmt: skip
+    trainer.learn(200)
+    trainer.save_replay_buffer(tmp_path / "buffer.pkl")
+    row_bytes = trainer.replay_buffer.observations[0].nbytes * 2  # obs and next obs
+    assert (tmp_path / "buffer.pkl").stat().st_size < 250 * row_bytes  # 200 rows, not 5000
+    other = BatchedExperts("MlpPolicy", grid_env(), TASKS, buffer_size=5000)
+    other.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert other.replay_buffer.observations.shape == trainer.replay_buffer.observations.shape
+    np.testing.assert_array_equal(other.replay_buffer.observations,
+                                  trainer.replay_buffer.observations)  # fmt: skip
+    assert other.replay_buffer.pos == 200 and other.experts[2].replay_buffer.size() == 200
+
+
+def test_compare_sequential_batched_returns_both_learning_curves():
+    from reef_sb3.moe import compare_sequential_batched
+
+    two = {"red": [1, 0, 0, 0, 0, 0], "grey": [0, 0, 0, 0, 0, 1]}
+    curves = compare_sequential_batched(
+        GRID_ID, two, 200, seed=1, eval_freq=100, n_eval_episodes=2,
+        hyperparams={"learning_starts": 50, "policy_kwargs": {"net_arch": [16]}},
+    )  # fmt: skip
+    for mode in ("sequential", "batched"):
+        results = curves[mode]
+        assert results.timesteps.tolist() == [0, 100, 200]
+        assert results.returns.shape == (3, 2, 2) and str(results.method) == f"moe-{mode}"
+        assert curves["wall_s"][mode] > 0
+    # the same seed gives the same untrained experts: the first evaluation agrees
+    np.testing.assert_array_equal(curves["sequential"].returns[0], curves["batched"].returns[0])
