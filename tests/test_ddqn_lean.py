@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -12,10 +12,14 @@ from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.dqn import policies as dqn_policies
 from torch.nn import functional as F
 
 from reef_sb3.ddqn import DDQN
+from reef_sb3.ddqn.ddqn import DDQNPolicy, MultiInputPolicy
 from reef_sb3.ddqn.lean import FusedAdam, MlpQ, ReplaySampler
 
 ATOL = 1e-6
@@ -149,7 +153,8 @@ def assert_same_adam_state(a: DQN, b: DQN) -> None:
 def lean_and_reference(
     k: int, gradient_steps: int = 1, batch_size: int = 64, **kwargs: Any
 ) -> tuple[DQN, DQN]:
-    """Two equal models, ``k`` train calls each on the same batches: lean, then reference."""
+    """Two equal models, ``k`` train calls each on the same batches: lean, then reference
+    (``gradient_steps * n_envs`` updates a call: DDQN's per-env count)."""
     lean, ref = make(**kwargs), make(**kwargs)
     fill(lean)
     fill(ref)
@@ -158,7 +163,7 @@ def lean_and_reference(
         seed_global(call)
         lean.train(gradient_steps, batch_size)
         seed_global(call)
-        reference_train(ref, gradient_steps, batch_size)
+        reference_train(ref, gradient_steps * ref.n_envs, batch_size)
     return lean, ref
 
 
@@ -187,7 +192,8 @@ def test_lean_update_matches_the_reference_update(kwargs):
     assert max(changed) > 1e-3  # the updates did something
     assert_same_parameters(lean, ref)
     assert_same_adam_state(lean, ref)
-    assert lean._n_updates == ref._n_updates == 50 * train_args.get("gradient_steps", 1)
+    updates = 50 * train_args.get("gradient_steps", 1) * kwargs.get("n_envs", 1)
+    assert lean._n_updates == ref._n_updates == updates
 
 
 def test_the_optimizer_state_stays_adams_own():
@@ -302,27 +308,91 @@ def test_modes_are_sb3s_in_predict_and_train():
     model.predict(np.zeros(7, np.float32), deterministic=True)  # policy.predict sets eval mode
     assert not model.policy.training and not any(m.training for m in model.q_net.modules())
     assert not any(m.training for m in model.q_net_target.modules())
+    model.policy.set_training_mode(True)  # SB3's: the target network stays in eval mode
+    assert all(m.training for m in model.q_net.modules())
+    assert not any(m.training for m in model.q_net_target.modules())
+    with pytest.raises(ValueError, match="boolean"):  # Module.train's error
+        model.policy.set_training_mode(1)
+
+
+class CountingFlatten(FlattenExtractor):
+    """SB3's ``FlattenExtractor`` that counts its ``train`` calls."""
+
+    calls = 0
+
+    def train(self, mode: bool = True) -> CountingFlatten:
+        CountingFlatten.calls += 1
+        return super().train(mode)
+
+
+def test_modules_that_override_train_get_sb3s_mode_switch():
+    model = make(policy_kwargs={"net_arch": [8], "features_extractor_class": CountingFlatten})
+    before = CountingFlatten.calls
+    model.policy.set_training_mode(False)
+    assert CountingFlatten.calls == before + 1 and not model.q_net.features_extractor.training
+    obs = np.zeros((3, 7), np.float32)
+    model.policy.set_training_mode(True)
+    actions, _ = model.predict(obs, deterministic=True)  # SB3's predict: not an exact MlpQ
+    assert CountingFlatten.calls == before + 3 and not model.policy.training
+    assert actions.shape == (3,)
+
+
+def test_policies_are_sb3s_dqn_policies_and_old_saves_load(tmp_path):
+    model, dict_model = make(), make(as_dict=True)
+    assert type(model.policy) is DDQNPolicy and type(dict_model.policy) is MultiInputPolicy
+    assert isinstance(model.policy, dqn_policies.DQNPolicy)
+    assert isinstance(dict_model.policy, dqn_policies.MultiInputPolicy)
+    # SB3's own class, given or read from an older save (an SB3 DQN zip is one), is replaced.
+    assert type(DDQN(dqn_policies.MlpPolicy, model.env, device="cpu").policy) is DDQNPolicy
+    sb3 = make(DQN)
+    sb3.learn(300)
+    sb3.save(tmp_path / "dqn")
+    loaded = DDQN.load(tmp_path / "dqn", device="cpu")
+    assert type(loaded.policy) is DDQNPolicy
+    assert_same_parameters(loaded, sb3, atol=0)
+    obs = np.random.default_rng(0).normal(size=(64, 7)).astype(np.float32)
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], sb3.predict(obs, deterministic=True)[0]
+    )
+
+
+class PlainPolicy(dqn_policies.DQNPolicy):
+    """SB3's ``DQNPolicy`` unchanged (``DDQN`` replaces only SB3's own classes)."""
+
+
+class PlainMultiInputPolicy(dqn_policies.MultiInputPolicy):
+    """SB3's ``MultiInputPolicy`` unchanged."""
 
 
 class ReferenceDDQN(DDQN):
-    """``DDQN`` with the plain update and SB3's own rollout (predict, collect, store)."""
+    """``DDQN`` with the plain update, SB3's policies and SB3's ``_store_transition``."""
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": PlainPolicy,
+        "MultiInputPolicy": PlainMultiInputPolicy,
+    }
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if self.gradient_steps >= 0:  # DDQN's count: gradient_steps per env
+            gradient_steps *= self.n_envs
         reference_train(self, gradient_steps, batch_size)
 
-    predict = DQN.predict
-    collect_rollouts = DQN.collect_rollouts
     _store_transition = DQN._store_transition
 
 
-@pytest.mark.parametrize("n_envs", [1, 2])
-def test_learn_matches_sb3_style_training_end_to_end(n_envs):
+@pytest.mark.parametrize(
+    ("n_envs", "as_dict"), [(1, False), (2, False), (1, True)], ids=["1env", "2envs", "dict"]
+)
+def test_learn_matches_sb3_style_training_end_to_end(n_envs, as_dict):
     # (making a model seeds NumPy's global RNG: make and train one at a time)
-    lean = make(n_envs=n_envs).learn(1500)
-    ref = make(ReferenceDDQN, n_envs=n_envs).learn(1500)
+    lean = make(n_envs=n_envs, as_dict=as_dict).learn(1500)
+    ref = make(ReferenceDDQN, n_envs=n_envs, as_dict=as_dict).learn(1500)
+    assert type(ref.policy) in (PlainPolicy, PlainMultiInputPolicy)
     assert lean.num_timesteps == ref.num_timesteps and lean._n_updates == ref._n_updates > 250
     np.testing.assert_array_equal(lean.replay_buffer.actions, ref.replay_buffer.actions)
-    np.testing.assert_array_equal(lean.replay_buffer.observations, ref.replay_buffer.observations)
+    obs, ref_obs = lean.replay_buffer.observations, ref.replay_buffer.observations
+    for ours, theirs in [(obs[k], ref_obs[k]) for k in obs] if as_dict else [(obs, ref_obs)]:
+        np.testing.assert_array_equal(ours, theirs)
     assert_same_parameters(lean, ref, atol=1e-5)
     assert lean._episode_num == ref._episode_num > 0
 
@@ -335,6 +405,11 @@ def test_more_envs_keep_the_update_to_data_ratio():
         rollouts = dqn._n_updates  # SB3: one update per rollout of 4 * n_envs transitions
         assert ddqn._n_updates == rollouts * n_envs
         assert ddqn._n_updates / ddqn.num_timesteps == pytest.approx(1 / 4, rel=0.02)
+    # gradient_steps=-1: SB3 passes the rollout's transitions (all envs), one update each.
+    ddqn = make(n_envs=3, learning_starts=0, train_freq=2, gradient_steps=-1).learn(300)
+    assert ddqn._n_updates == ddqn.num_timesteps == 300
+    ddqn.train(5, 64)
+    assert ddqn._n_updates == 305
 
 
 def test_save_load_and_replay_buffer_round_trip(tmp_path):

@@ -9,7 +9,7 @@ multi-task env: ``DDQN("MlpPolicy", ContextObservation(gym.make(env_id, tasks=..
 
 For small networks one SB3 gradient step is mostly Python and per-op dispatch, plus a host
 synchronisation (``loss.item()``) per step. ``DDQN`` does the same arithmetic leaner (the
-pieces are in :mod:`reef_sb3.ddqn.lean`); see :meth:`DDQN.train` and :meth:`DDQN.predict`.
+pieces are in :mod:`reef_sb3.ddqn.lean`); see :meth:`DDQN.train` and :class:`DDQNPolicy`.
 """
 
 from __future__ import annotations
@@ -20,24 +20,45 @@ import numpy as np
 import torch as th
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer, ReplayBufferSamples
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import (
-    MaybeCallback,
-    RolloutReturn,
-    TrainFreq,
-    TrainFrequencyUnit,
-)
-from stable_baselines3.common.utils import should_collect_more_steps
-from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, MultiInputPolicy
-from torch import nn
+from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.dqn import policies as dqn_policies
 from torch.nn import functional as F
 
-from reef_sb3.ddqn.lean import FusedAdam, MlpQ, ReplaySampler, clip_flat_grad_, clip_grad_norm_
+from reef_sb3.ddqn.lean import (
+    FusedAdam,
+    LeanQPolicy,
+    MlpQ,
+    ReplaySampler,
+    clip_flat_grad_,
+    clip_grad_norm_,
+)
 
 SelfDDQN = TypeVar("SelfDDQN", bound="DDQN")
+
+
+class DDQNPolicy(LeanQPolicy, dqn_policies.DQNPolicy):
+    """SB3's ``DQNPolicy`` (``MlpPolicy``), with :class:`~reef_sb3.ddqn.lean.LeanQPolicy`'s
+    cheaper ``set_training_mode`` and greedy ``predict`` (the same results)."""
+
+
+class CnnPolicy(LeanQPolicy, dqn_policies.CnnPolicy):
+    """SB3's DQN ``CnnPolicy``, with :class:`~reef_sb3.ddqn.lean.LeanQPolicy`'s mode switch."""
+
+
+class MultiInputPolicy(LeanQPolicy, dqn_policies.MultiInputPolicy):
+    """SB3's DQN ``MultiInputPolicy``, with :class:`~reef_sb3.ddqn.lean.LeanQPolicy`'s mode
+    switch."""
+
+
+MlpPolicy = DDQNPolicy
+
+# SB3's own classes (passed as classes, or read from a DDQN saved before it had its policies)
+_LEAN_POLICIES: dict[type[BasePolicy], type[BasePolicy]] = {
+    dqn_policies.DQNPolicy: DDQNPolicy,
+    dqn_policies.CnnPolicy: CnnPolicy,
+    dqn_policies.MultiInputPolicy: MultiInputPolicy,
+}
 
 
 class DDQN(DQN):
@@ -45,8 +66,8 @@ class DDQN(DQN):
 
     Paper: https://arxiv.org/abs/1509.06461
 
-    Takes every argument of :class:`stable_baselines3.DQN` (same defaults, same policies,
-    same save/load format); the TD target differs, and so does one thing with several envs:
+    Takes every argument of :class:`stable_baselines3.DQN` (same defaults, SB3's policies and
+    save format); the TD target differs, and so does one thing with several envs:
 
     - **Target**: ``r + (1 - done) * discount * Q_target(s', argmax_a Q(s', a))``. Override
       :meth:`compute_target` to change the target alone.
@@ -60,11 +81,14 @@ class DDQN(DQN):
 
     The update, the greedy action and the rollout cost less than SB3's, with the same
     arithmetic and the same random draws, so a seeded run samples and acts as SB3's code would
-    (see :meth:`train`, :meth:`predict` and :meth:`collect_rollouts`;
+    (see :meth:`train`, :class:`DDQNPolicy` and :meth:`_store_transition`;
     ``bench/speed_learner.py`` measures it against SB3's ``DQN``).
 
     :param policy: the policy model to use (``"MlpPolicy"``, ``"CnnPolicy"``,
-        ``"MultiInputPolicy"``, or a class)
+        ``"MultiInputPolicy"``, or a class). The names are SB3's DQN policies with
+        :class:`~reef_sb3.ddqn.lean.LeanQPolicy` mixed in (:class:`DDQNPolicy` and the
+        others: the same networks and state dict); SB3's classes themselves, passed or read
+        from an older save, are replaced by these.
     :param env: the environment to learn from (if registered in Gym, can be str)
     :param args: positional arguments of :class:`stable_baselines3.DQN`
     :param kwargs: keyword arguments of :class:`stable_baselines3.DQN`
@@ -77,6 +101,7 @@ class DDQN(DQN):
     }
 
     def _setup_model(self) -> None:
+        self.policy_class = _LEAN_POLICIES.get(self.policy_class, self.policy_class)
         super()._setup_model()
         self._lean_parts: _LeanParts | None = None
         self._sampler_cache: tuple | None = None  # (buffer, batch_size, sampler or None)
@@ -115,8 +140,32 @@ class DDQN(DQN):
             self._sampler_cache = cache = (self.replay_buffer, batch_size, sampler)
         return cache[2]
 
+    def learn(
+        self: SelfDDQN,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DDQN",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDDQN:
+        """SB3's ``learn``; TensorBoard runs are named ``DDQN`` by default."""
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """``gradient_steps`` Double-DQN updates on batches of ``batch_size`` transitions.
+        """Double-DQN updates on batches of ``batch_size`` transitions: ``gradient_steps *
+        n_envs`` of them, or ``gradient_steps`` where the model's ``gradient_steps`` is -1.
+
+        ``gradient_steps`` is what SB3's ``learn`` passes after each rollout: the model's
+        ``gradient_steps``, which ``DDQN`` counts per env (class docstring), or, with
+        ``gradient_steps=-1``, the rollout's transitions of all envs.
 
         Each update is SB3's: sample the replay buffer, Huber loss between ``Q(s, a)`` and
         :meth:`compute_target`, gradients clipped to a total 2-norm of ``max_grad_norm``, one
@@ -139,8 +188,10 @@ class DDQN(DQN):
           random draws, into preallocated arrays (other buffers, and ``VecNormalize``, use
           ``replay_buffer.sample``).
         """
+        if self.gradient_steps >= 0:
+            gradient_steps *= self.n_envs
         parts = self._parts()
-        parts.set_training_mode(True)
+        self.policy.set_training_mode(True)
         optimizer = self.policy.optimizer
         self._update_learning_rate(optimizer)
         if parts.nets is not None and type(self).compute_target is DDQN.compute_target:
@@ -280,97 +331,6 @@ class DDQN(DQN):
         loss.backward()
         return (current_q_values - td_target).detach()
 
-    def collect_rollouts(
-        self,
-        env: VecEnv,
-        callback: BaseCallback,
-        train_freq: TrainFreq,
-        replay_buffer: ReplayBuffer,
-        action_noise: ActionNoise | None = None,
-        learning_starts: int = 0,
-        log_interval: int | None = None,
-    ) -> RolloutReturn:
-        """SB3's ``OffPolicyAlgorithm.collect_rollouts`` (2.9), unchanged but for its switch to
-        eval mode, which sets the modules' flags directly (``Module.train`` walks the network
-        once per rollout; see ``_LeanParts.set_training_mode``)."""
-        self._parts().set_training_mode(False)
-
-        num_collected_steps, num_collected_episodes = 0, 0
-
-        assert isinstance(env, VecEnv), "You must pass a VecEnv"
-        assert train_freq.frequency > 0, "Should at least collect one step or episode."
-
-        if env.num_envs > 1:
-            assert train_freq.unit == TrainFrequencyUnit.STEP, (
-                "You must use only one env when doing episodic training."
-            )
-
-        if self.use_sde:
-            self.actor.reset_noise(env.num_envs)  # type: ignore[operator]
-
-        callback.on_rollout_start()
-        continue_training = True
-        while should_collect_more_steps(train_freq, num_collected_steps, num_collected_episodes):
-            if (
-                self.use_sde
-                and self.sde_sample_freq > 0
-                and num_collected_steps % self.sde_sample_freq == 0
-            ):
-                # Sample a new noise matrix
-                self.actor.reset_noise(env.num_envs)  # type: ignore[operator]
-
-            # Select action randomly or according to policy
-            actions, buffer_actions = self._sample_action(
-                learning_starts, action_noise, env.num_envs
-            )
-
-            # Rescale and perform action
-            new_obs, rewards, dones, infos = env.step(actions)
-
-            self.num_timesteps += env.num_envs
-            num_collected_steps += 1
-
-            # Give access to local variables
-            callback.update_locals(locals())
-            # Only stop training if return value is False, not when it is None.
-            if not callback.on_step():
-                return RolloutReturn(
-                    num_collected_steps * env.num_envs,
-                    num_collected_episodes,
-                    continue_training=False,
-                )
-
-            # Retrieve reward and episode length if using Monitor wrapper
-            self._update_info_buffer(infos, dones)
-
-            # Store data in replay buffer (normalized action and unnormalized observation)
-            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
-
-            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-
-            # For DQN, check if the target network should be updated
-            # and update the exploration schedule
-            self._on_step()
-
-            for idx, done in enumerate(dones):
-                if done:
-                    # Update stats
-                    num_collected_episodes += 1
-                    self._episode_num += 1
-
-                    if action_noise is not None:
-                        kwargs = dict(indices=[idx]) if env.num_envs > 1 else {}
-                        action_noise.reset(**kwargs)
-
-                    # Log training infos
-                    if log_interval is not None and self._episode_num % log_interval == 0:
-                        self.dump_logs()
-        callback.on_rollout_end()
-
-        return RolloutReturn(
-            num_collected_steps * env.num_envs, num_collected_episodes, continue_training
-        )
-
     def _store_transition(
         self,
         replay_buffer: ReplayBuffer,
@@ -393,84 +353,10 @@ class DDQN(DQN):
         replay_buffer.add(self._last_original_obs, new_obs, buffer_action, reward, dones, infos)  # type: ignore[arg-type]
         self._last_obs = new_obs
 
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """ε-greedy action(s), as :meth:`stable_baselines3.DQN.predict` (the same random draws).
-
-        The greedy action of a plain-MLP policy on a flat ``Box`` observation ``(d,)`` or
-        ``(n, d)`` is computed directly from the layers (the same kernels as
-        ``policy.predict``, without its conversions); anything else goes to ``policy.predict``.
-        """
-        # SB3's draws from NumPy's global RNG, so that seeded runs act as SB3's do.
-        if not deterministic and np.random.rand() < self.exploration_rate:  # noqa: NPY002
-            if self.policy.is_vectorized_observation(observation):
-                if isinstance(observation, dict):
-                    n_batch = observation[next(iter(observation.keys()))].shape[0]
-                else:
-                    n_batch = observation.shape[0]
-                action = np.array([self.action_space.sample() for _ in range(n_batch)])
-            else:
-                action = np.array(self.action_space.sample())
-            return action, state
-        if state is None and type(observation) is np.ndarray:
-            parts = self._lean_parts
-            if parts is None or parts.q_net is not self.q_net:
-                parts = self._parts()
-            greedy = parts.greedy_action(observation)
-            if greedy is not None:
-                return greedy, state
-        return self.policy.predict(observation, state, episode_start, deterministic)
-
-    def learn(
-        self: SelfDDQN,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "DDQN",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfDDQN:
-        """SB3's off-policy loop, with ``gradient_steps * n_envs`` updates per rollout (class
-        docstring)."""
-        total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        callback.on_training_start(locals(), globals())
-        assert self.env is not None, "You must set the environment before calling learn()"
-        assert isinstance(self.train_freq, TrainFreq)  # converted in _setup_model()
-
-        while self.num_timesteps < total_timesteps:
-            rollout = self.collect_rollouts(
-                self.env,
-                train_freq=self.train_freq,
-                action_noise=self.action_noise,
-                callback=callback,
-                learning_starts=self.learning_starts,
-                replay_buffer=self.replay_buffer,  # type: ignore[arg-type]
-                log_interval=log_interval,
-            )
-            if not rollout.continue_training:
-                break
-            if self.num_timesteps > 0 and self.num_timesteps > self.learning_starts:
-                if self.gradient_steps >= 0:
-                    gradient_steps = self.gradient_steps * self.n_envs
-                else:
-                    gradient_steps = rollout.episode_timesteps
-                if gradient_steps > 0:
-                    self.train(batch_size=self.batch_size, gradient_steps=gradient_steps)
-
-        callback.on_training_end()
-        return self
-
 
 class _LeanParts:
-    """The pieces of a ``DDQN``'s lean update and greedy action, for its current networks and
-    optimizer (``DDQN._parts`` rebuilds them when those are replaced).
+    """The pieces of a ``DDQN``'s lean update, for its current networks and optimizer
+    (``DDQN._parts`` rebuilds them when those are replaced).
 
     - ``nets``: the online and target networks as :class:`MlpQ`, or ``None`` unless both are
       plain MLPs (checked when built: module hooks added later are not seen);
@@ -492,37 +378,7 @@ class _LeanParts:
         online_ids = {id(p) for p in online.parameters} if self.nets is not None else set()
         self.other_params = [p for p in self.clip_params if id(p) not in online_ids]
         self.fused = FusedAdam.of(optimizer)
-        # SB3's DQNPolicy.set_training_mode(mode) sets `training` on q_net and its modules, and on
-        # the policy itself; where no module overrides `train`, set the flags directly.
-        modules = [model.policy, *model.q_net.modules()]
-        sb3_modes = (
-            type(model.policy).set_training_mode is DQNPolicy.set_training_mode
-            and type(model.q_net).set_training_mode is BasePolicy.set_training_mode
-            and all(type(m).train is nn.Module.train for m in modules)
-        )
-        # (`training` is an instance attribute: Module.__init__ sets it in the instance dict)
-        self._mode_dicts = [vars(m) for m in modules] if sb3_modes else None
         self._zeros: dict[tuple[int, int], th.Tensor] = {}
-        on_cpu = all(p.device.type == "cpu" for p in self.clip_params)
-        self._greedy_dim = online.weights[0].shape[1] if self.nets is not None and on_cpu else None
-
-    def greedy_action(self, observation: np.ndarray) -> np.ndarray | None:
-        """``argmax_a Q(obs, a)`` of the online network, as ``policy.predict`` returns it: shape
-        ``(n,)`` for ``(n, d)``, ``()`` for ``(d,)``; ``None`` where this path does not apply
-        (not a plain MLP on the CPU, or another shape: ``policy.predict`` then raises)."""
-        if (
-            self._greedy_dim is None
-            or observation.ndim not in (1, 2)
-            or observation.shape[-1] != self._greedy_dim
-        ):
-            return None
-        if self.policy.training:  # policy.predict leaves the policy in eval mode
-            self.set_training_mode(False)
-        # th.inference_mode() is this guard behind a Python context manager (~3 us a call)
-        with th._C._InferenceMode(True):
-            obs = th.as_tensor(observation)
-            actions = self.nets[0].greedy(obs if observation.ndim == 2 else obs.unsqueeze(0))  # type: ignore[index]
-        return actions.numpy() if observation.ndim == 2 else actions.numpy().squeeze(axis=0)
 
     def zeros(self, rows: int, cols: int) -> th.Tensor:
         """A cached zero tensor of shape ``(rows, cols)`` (never written to)."""
@@ -532,14 +388,6 @@ class _LeanParts:
             with th.inference_mode(False):
                 self._zeros[key] = th.zeros(key, dtype=dtype, device=device)
         return self._zeros[key]
-
-    def set_training_mode(self, mode: bool) -> None:
-        """``policy.set_training_mode(mode)``, without its recursive ``Module.train`` calls."""
-        if self._mode_dicts is None:
-            self.policy.set_training_mode(mode)
-            return
-        for attributes in self._mode_dicts:
-            attributes["training"] = mode
 
     def is_current(self, model: DDQN) -> bool:
         optimizer = model.policy.optimizer
@@ -557,4 +405,4 @@ class _LeanParts:
         )
 
 
-__all__ = ["DDQN"]
+__all__ = ["DDQN", "CnnPolicy", "DDQNPolicy", "MlpPolicy", "MultiInputPolicy"]

@@ -18,6 +18,9 @@ These helpers do the same arithmetic with fewer dispatches and no host synchroni
 - :class:`ReplaySampler`: ``ReplayBuffer.sample`` (the same random draws, the same batch,
   bitwise) into preallocated arrays, with observations and next observations stacked in one
   tensor.
+- :class:`LeanQPolicy`: a mixin for SB3's DQN policies whose ``set_training_mode`` sets the
+  modules' flags directly and whose ``predict`` takes a plain MLP's greedy action from its
+  layers.
 
 Each ``of``/``from_*`` constructor returns ``None`` when its fast path does not apply exactly;
 the caller then uses SB3's own code.
@@ -29,13 +32,21 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
-from stable_baselines3.dqn.policies import QNetwork
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 from torch.nn import functional as F
 from torch.optim import optimizer as optim_module
 
-__all__ = ["FusedAdam", "MlpQ", "ReplaySampler", "clip_flat_grad_", "clip_grad_norm_"]
+__all__ = [
+    "FusedAdam",
+    "LeanQPolicy",
+    "MlpQ",
+    "ReplaySampler",
+    "clip_flat_grad_",
+    "clip_grad_norm_",
+]
 
 _threshold_backward = th.ops.aten.threshold_backward.default
 
@@ -393,3 +404,90 @@ class ReplaySampler:
         np.subtract(1, self._bootstrap, out=self._bootstrap)
         np.multiply(self._bootstrap, gamma, out=self._bootstrap)
         return self._tensors
+
+
+class LeanQPolicy:
+    """Mixin for SB3's DQN policies (before ``DQNPolicy`` or a subclass of it in the bases):
+    their ``set_training_mode`` and ``predict``, with less Python per call.
+
+    - ``set_training_mode(mode)`` sets ``training`` on the policy and on every module of
+      ``q_net`` (what ``DQNPolicy.set_training_mode`` sets by ``Module.train``; not on
+      ``q_net_target``, as there) directly, where no module overrides ``train``;
+    - ``predict`` of a NumPy observation ``(d,)`` or ``(n, d)`` by a plain-MLP ``q_net``
+      (:meth:`MlpQ.from_q_net`) on the CPU is ``argmax_a Q(obs, a)`` from the layers (the
+      kernels of ``QNetwork.forward``), shaped as ``BasePolicy.predict`` returns it: ``()`` or
+      ``(n,)`` int64. Other observations (other shapes: ``BasePolicy.predict``'s error) and
+      networks go to ``BasePolicy.predict``.
+
+    Which applies is decided for the current ``q_net`` when first needed, and again when
+    ``q_net`` is replaced; modules or hooks added inside ``q_net`` later are not seen.
+    """
+
+    q_net: QNetwork
+    training: bool
+    _lean_view: _LeanView | None = None  # (then an instance attribute)
+
+    def _lean(self) -> _LeanView:
+        view = self._lean_view
+        # (q_net from the module dict: the attribute goes through Module.__getattr__, ~0.7 us)
+        if view is None or view.q_net is not self._modules.get("q_net"):  # type: ignore[attr-defined]
+            view = self._lean_view = _LeanView(self)  # type: ignore[misc]
+        return view
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Train (``True``) or eval (``False``) mode, as ``DQNPolicy.set_training_mode``."""
+        modules = self._lean().modules
+        if modules is None or type(mode) is not bool:  # (Module.train's error for a non-bool)
+            super().set_training_mode(mode)  # type: ignore[misc]
+            return
+        for module in modules:  # `training` is an instance attribute (set by Module.__init__)
+            module.__dict__["training"] = mode
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The greedy action(s) and ``state``, as ``BasePolicy.predict`` (class docstring)."""
+        if type(observation) is np.ndarray:
+            view = self._lean()
+            if view.greedy is not None and (
+                observation.ndim in (1, 2) and observation.shape[-1] == view.obs_dim
+            ):
+                if self.training:  # BasePolicy.predict leaves the policy in eval mode
+                    self.set_training_mode(False)
+                # th.inference_mode() is this guard behind a Python context manager (~3 us)
+                with th._C._InferenceMode(True):
+                    obs = th.as_tensor(observation)
+                    actions = view.greedy.greedy(obs if observation.ndim == 2 else obs[None])
+                actions_np = actions.numpy()
+                return (actions_np if observation.ndim == 2 else actions_np.squeeze(0)), state
+        return super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
+
+
+class _LeanView:
+    """What :class:`LeanQPolicy` needs of a policy's current ``q_net``.
+
+    - ``modules``: the policy and ``q_net``'s modules, whose ``training`` flags
+      ``DQNPolicy.set_training_mode`` sets, or ``None`` where that method would do more (the
+      policy's next ``set_training_mode`` is not ``DQNPolicy``'s, ``q_net``'s not
+      ``BasePolicy``'s, or a module overrides ``train``);
+    - ``greedy``: ``q_net`` as :class:`MlpQ` if it is one with its parameters on the CPU, else
+      ``None``; ``obs_dim`` its input size.
+    """
+
+    def __init__(self, policy: LeanQPolicy) -> None:
+        q_net = self.q_net = policy.q_net
+        modules = [policy, *q_net.modules()]
+        sb3_modes = (
+            super(LeanQPolicy, policy).set_training_mode.__func__ is DQNPolicy.set_training_mode
+            and type(q_net).set_training_mode is BasePolicy.set_training_mode
+            and all(type(m).train is nn.Module.train for m in modules[1:])
+        )
+        self.modules = modules if sb3_modes else None
+        net = MlpQ.from_q_net(q_net)
+        on_cpu = net is not None and all(p.device.type == "cpu" for p in net.parameters)
+        self.greedy = net if on_cpu else None
+        self.obs_dim = net.weights[0].shape[1] if net is not None else 0
