@@ -45,6 +45,7 @@ bench: install
 	$(PY) bench/env_speed.py
 	$(PY) bench/auv_physics.py
 	$(PY) bench/moe_memory.py
+	$(PY) bench/pipeline_speed.py
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info

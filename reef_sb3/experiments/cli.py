@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a number N (seeds 0..N-1) or a list of seeds (0 3 7, or 5, for seed 5 alone)",
     )  # fmt: skip
     run.add_argument("--methods", nargs="+", choices=list(METHODS), help="default: all")
-    run.add_argument("--eval-freq", type=int, help="steps between evaluations (MoE chunk)")
+    run.add_argument("--eval-freq", type=int, help="steps per policy between evaluations")
     run.add_argument("--episodes", type=int, help="evaluation episodes per task")
     run.add_argument("--out", help="experiment folder (default experiments/<NAME>-<preset>)")
     run.add_argument("--workers", type=int, default=1, help="local worker processes")

@@ -5,16 +5,16 @@ the train and test task sets during training. Hyperparameters, budgets and evalu
 come from the zoo configs keyed by env id (``zoo_configs/ddqn.yml`` and ``zoo_configs/moe.yml``
 for the ``paper`` preset); command-line flags override them.
 
-=================  ====================  ======  ============  ==========  ========  ==========
-experiment         env id / preset       steps   seeds         eval every  episodes  MoE chunk
-=================  ====================  ======  ============  ==========  ========  ==========
-minigrid-fixed     ReefGrid-Fixed-v0     1M      10            20k         25        20k
-                   quick                 50k     3             10k         5         10k
-minigrid-random    ReefGrid-Random-v0    5M      10            100k        25        100k
-                   quick                 50k     3             10k         5         10k
-auv                ReefAUV-v0            250k    20            12.5k       25        12.5k
-                   quick                 10k     2             5k          2         5k
-=================  ====================  ======  ============  ==========  ========  ==========
+=================  ====================  ======  ============  ==========  ========
+experiment         env id / preset       steps   seeds         eval every  episodes
+=================  ====================  ======  ============  ==========  ========
+minigrid-fixed     ReefGrid-Fixed-v0     1M      10            20k         25
+                   quick                 50k     3             10k         5
+minigrid-random    ReefGrid-Random-v0    5M      10            100k        25
+                   quick                 50k     3             10k         5
+auv                ReefAUV-v0            250k    20            12.5k       25
+                   quick                 10k     2             5k          2
+=================  ====================  ======  ============  ==========  ========
 
 "steps" is the budget per policy: the cDDQN policy, and each MoE expert (SPEC decision: the MoE
 therefore uses N x the environment steps, N = number of training tasks: 4 on the grid, 20 on
@@ -63,7 +63,7 @@ class Budget:
 
     :param steps: environment steps per policy (cDDQN policy, each MoE expert).
     :param seeds: number of seeds (0 .. seeds-1).
-    :param eval_freq: steps between evaluations (also the MoE's lock-step chunk).
+    :param eval_freq: steps per policy between evaluations.
     :param episodes: evaluation episodes per task.
     """
 
