@@ -37,7 +37,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -246,20 +246,14 @@ def load_experiment(directory: str | Path) -> ExperimentData:
 
 
 def _truncate(r: RunResults, n: int) -> RunResults:
-    return RunResults(
+    """``r`` with its first ``n`` evaluations only."""
+    return replace(
+        r,
         timesteps=r.timesteps[:n],
         returns=r.returns[:n],
         successes=r.successes[:n],
         lengths=r.lengths[:n],
-        task_names=r.task_names,
-        task_sets=r.task_sets,
-        contexts=r.contexts,
-        seed=r.seed,
-        method=r.method,
-        env_id=r.env_id,
-        eval_seed=r.eval_seed,
         wall_time=None if r.wall_time is None else r.wall_time[:n],
-        format_version=r.format_version,
     )
 
 
