@@ -21,8 +21,8 @@ therefore uses N x the environment steps, N = number of training tasks: 4 on the
 the AUV). The ``quick`` presets use the settings of ``zoo_configs/quick/*.yml`` (50k steps,
 n-step returns n=3, learning rate 1e-3, 64x64 nets on the grid) so that a quick experiment
 finishes in at most ~15 minutes on 2 cores. Measured, ``minigrid-fixed --preset quick
---workers 2`` on an idle 2-core box: 6.5 min wall (650 CPU-s; a cDDQN run ~1 min, an MoE run
-~2.7 min); 13.6 min with the box shared with other jobs. ``minigrid-random`` and ``auv`` quick
+--workers 2`` on a 2-core box running one other job: 3.5 min wall (367 CPU-s; a cDDQN run
+~40 s, an MoE run ~85 s). ``minigrid-random`` and ``auv`` quick
 are sized by the same rule but not measured yet. The AUV quick preset keeps the paper's 2x128
 net and applies the same quick hyperparameters.
 """
