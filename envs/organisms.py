@@ -87,7 +87,27 @@ def detect_into(
                 new[b] += 1
 
 
-class OrganismField:
+class _OrganismLayout:
+    """What every organism field shares: the counts and types, the areas and the detector's
+    range (see :class:`OrganismField` for the parameters)."""
+
+    def __init__(
+        self,
+        counts: Sequence[int],
+        area_centres: np.ndarray,
+        area_radius: float,
+        detection_radius: float,
+    ) -> None:
+        self.counts = np.asarray(counts, dtype=np.int64)
+        self.types = np.repeat(np.arange(len(self.counts)), self.counts)
+        self.area_centres = np.asarray(area_centres, dtype=np.float64)
+        self.area_radius = float(area_radius)
+        self.detection_radius = float(detection_radius)
+        self.range_sq = self.detection_radius**2
+        self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
+
+
+class OrganismField(_OrganismLayout):
     """The organisms of one episode: positions, types, and which have been detected.
 
     :param counts: number of organisms of each type, shape (4,).
@@ -104,17 +124,11 @@ class OrganismField:
         area_radius: float,
         detection_radius: float,
     ) -> None:
-        self.counts = np.asarray(counts, dtype=np.int64)
-        self.types = np.repeat(np.arange(len(self.counts)), self.counts)
-        self.area_centres = np.asarray(area_centres, dtype=np.float64)
-        self.area_radius = float(area_radius)
-        self.detection_radius = float(detection_radius)
-        self.range_sq = self.detection_radius**2
-        n = int(self.counts.sum())
+        super().__init__(counts, area_centres, area_radius, detection_radius)
+        n = len(self.types)
         self.found = np.zeros(n, dtype=bool)
         self.found_per_type = np.zeros(len(self.counts), dtype=np.int64)
         self.place(np.zeros((n, 2)))
-        self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
 
     def sample(self, rng: np.random.Generator, origin: np.ndarray) -> None:
         """Draw every organism uniformly from its type's disc (``origin`` + centre), world
@@ -164,7 +178,7 @@ class OrganismField:
         return seen, new
 
 
-class OrganismFields:
+class OrganismFields(_OrganismLayout):
     """The organisms of N episodes at once, for N vehicles: (N, n) arrays, positions relative
     to each vehicle's start [m] (world axes).
 
@@ -186,18 +200,12 @@ class OrganismFields:
         area_radius: float,
         detection_radius: float,
     ) -> None:
-        self.counts = np.asarray(counts, dtype=np.int64)
-        self.types = np.repeat(np.arange(len(self.counts)), self.counts)
-        self.area_centres = np.asarray(area_centres, dtype=np.float64)
-        self.area_radius = float(area_radius)
-        self.detection_radius = float(detection_radius)
-        self.range_sq = self.detection_radius**2
+        super().__init__(counts, area_centres, area_radius, detection_radius)
         n = len(self.types)
         self.x = np.zeros((n_fields, n))
         self.y = np.zeros((n_fields, n))
         self.found = np.zeros((n_fields, n), dtype=bool)
         self.found_per_type = np.zeros((n_fields, len(self.counts)), dtype=np.int64)
-        self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
         self._origin = np.zeros(2)
 
     def sample(self, i: int, rng: np.random.Generator) -> None:
