@@ -1,4 +1,4 @@
-"""``ReefAUV-v0``: a torpedo AUV searching a reef for organisms of interest (SPEC section 2).
+"""``ReefAUV-v0``: a torpedo AUV searching a reef for organisms of interest (docs/design.md).
 
 Gymnasium API only; the vehicle physics is in :mod:`reef_sb3.envs.torpedo`, the organisms
 and the detector in :mod:`reef_sb3.envs.organisms`, the picture in

@@ -1,4 +1,5 @@
-"""The paper's Minigrid reef toy (SPEC §3): collect the organisms of the colours of interest."""
+"""The paper's Minigrid reef toy (docs/design.md): collect the organisms of the colours of
+interest."""
 
 from __future__ import annotations
 

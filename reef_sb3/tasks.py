@@ -69,7 +69,7 @@ GRID_CONTEXT_DIM = 6
 """Length of the Minigrid context: one-hot/mask over :data:`GRID_COLOURS`."""
 
 DEFAULT_CURRENT = 0.5
-"""Current magnitude of the paper's AUV task sets [m/s] (SPEC §2, decided)."""
+"""Current magnitude of the paper's AUV task sets [m/s] (docs/design.md, "AUV task")."""
 
 # Compass bearings [deg] of the directions a current flows *towards* (0 = north = +y,
 # 90 = east = +x, clockwise), as used by the AUV task sets.

@@ -1,4 +1,4 @@
-"""Physics of the torpedo AUV against expectations (SPEC section 2, issues 2 and 11)."""
+"""Physics of the torpedo AUV against expectations (docs/design.md, "Vehicle")."""
 
 from __future__ import annotations
 

@@ -444,7 +444,7 @@ def _steps_per_second(env_id: str, n: int) -> float:
 
 
 def test_random_layout_steps_faster_than_minigrid_empty():
-    """SPEC goal: ReefGrid-Random-v0 >= MiniGrid-Empty-8x8-v0 steps/s (random actions, with
+    """Speed goal: ReefGrid-Random-v0 >= MiniGrid-Empty-8x8-v0 steps/s (random actions, with
     resets). Measured ~7x; the test asks for 1x."""
     import minigrid  # noqa: F401  (registers MiniGrid-*)
 

@@ -27,7 +27,7 @@ BUILTIN = ["reef_auv/train", "reef_auv/test", "reef_grid/train", "reef_grid/test
 
 
 # ------------------------------------------------------------------------------------------
-# Built-in task sets: exactly the SPEC's
+# Built-in task sets: exactly docs/design.md's
 # ------------------------------------------------------------------------------------------
 def test_builtin_names_are_listed():
     assert sorted(available_task_sets()) == sorted(BUILTIN)

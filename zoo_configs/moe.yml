@@ -1,5 +1,5 @@
 # Mixture of experts (reef_sb3.moe.BatchedExperts): one expert per task of env_kwargs.tasks,
-# each trained only on its own task for n_timesteps (SPEC decision: each expert gets the
+# each trained only on its own task for n_timesteps (docs/design.md#algorithms: each expert gets the
 # paper's per-policy budget, so the MoE uses N x the samples); the experts train together, one
 # sub-env each, with batched updates. Expert hyperparameters as in ddqn.yml; provenance marked
 # the same way ("paper", "rl-blox", "ours"). expert_algo is the MoE's own key. Steps are per

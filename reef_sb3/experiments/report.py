@@ -16,7 +16,7 @@ file                               content
 ``probability_of_improvement``     P(cDDQN > MoE) per set with CIs (``.png``/``.pdf``)
 ``performance_profiles``           rliable performance profiles of the final scores, per set
 ``summary.md``                     tables (final IQM, probability of improvement, memory) and
-                                   the paper's findings (SPEC §5) checked on this run
+                                   the paper's findings (docs/design.md) checked on this run
 =================================  ===========================================================
 
 Every number comes from :func:`rliable.library.get_interval_estimates` /
@@ -448,7 +448,8 @@ def check_findings(
     success: dict[str, dict[str, float]],
     memory: list[MemoryRow],
 ) -> list[Finding]:
-    """The SPEC §5 findings that apply to ``data.env_id``, each checked on this run.
+    """The paper's findings (docs/design.md) that apply to ``data.env_id``, each checked on
+    this run.
 
     :param curves: ``{split: {method: (point (T,), ci (2, T))}}``.
     :param finals: ``{split: {method: Estimate}}`` at the last evaluation point.
@@ -613,7 +614,7 @@ def check_findings(
     else:
         findings.append(
             Finding(
-                f"(no SPEC §5 finding for env id {data.env_id!r})",
+                f"(no paper finding for env id {data.env_id!r})",
                 "-",
                 eff_measured,
                 "inconclusive (unknown environment)",
@@ -921,7 +922,7 @@ def _summary_text(
         "(acting networks of all experts, no target networks).",
     ]
 
-    lines += ["", "## The paper's findings (SPEC §5) on this run", ""]
+    lines += ["", "## The paper's findings (docs/design.md) on this run", ""]
     for f in findings:
         lines += [
             f"### {f.claim}",

@@ -1,4 +1,4 @@
-"""The paper's experiments (SPEC §4-5) as grids of ``reef-train`` runs, and their presets.
+"""The paper's experiments (docs/design.md) as grids of ``reef-train`` runs, and their presets.
 
 An experiment trains every method (cDDQN, MoE) with every seed on one environment and evaluates
 the train and test task sets during training. Hyperparameters, budgets and evaluation settings
@@ -16,7 +16,7 @@ auv                ReefAUV-v0            250k    20            12.5k       25
                    quick                 10k     2             5k          2
 =================  ====================  ======  ============  ==========  ========
 
-"steps" is the budget per policy: the cDDQN policy, and each MoE expert (SPEC decision: the MoE
+"steps" is the budget per policy: the cDDQN policy, and each MoE expert (docs/design.md: the MoE
 therefore uses N x the environment steps, N = number of training tasks: 4 on the grid, 20 on
 the AUV). The ``quick`` presets use the settings of ``zoo_configs/quick/*.yml`` (50k steps,
 n-step returns n=3, learning rate 1e-3, 64x64 nets on the grid) so that a quick experiment

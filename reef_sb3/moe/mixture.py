@@ -69,7 +69,7 @@ EXACT_ATOL = 1e-6
 class DispatchRule(str, Enum):  # noqa: UP042  (StrEnum needs 3.11; setup.cfg allows 3.10)
     """How an observation's context picks an expert (string-valued, so YAML can name it)."""
 
-    NEAREST = "nearest"  # Euclidean-nearest training context; ties -> earliest expert (SPEC §4)
+    NEAREST = "nearest"  # Euclidean-nearest training context; ties -> earliest expert
     EXACT = "exact"  # training contexts only (within EXACT_ATOL); an unseen one raises ValueError
 
 
