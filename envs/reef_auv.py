@@ -24,7 +24,8 @@ from numba import njit
 from pybullet_utils.bullet_client import BulletClient
 
 from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField, detect_into
-from reef_sb3.envs.torpedo import TorpedoAUV, actuator_command
+from reef_sb3.envs.torpedo import TorpedoAUV
+from reef_sb3.envs.torpedo_loads import actuator_command
 from reef_sb3.envs.torpedo_params import TorpedoParams
 from reef_sb3.tasks import TaskSet, check_interest_mask, resolve_tasks, validate_context
 

@@ -3,7 +3,7 @@
 An SB3 ``VecEnv`` with the same dynamics, observations, rewards, seeding and infos as N
 separate :class:`~reef_sb3.envs.reef_auv.ReefAUVEnv` in a ``DummyVecEnv`` (tested to 1e-6 m),
 at a fraction of the cost: one PyBullet client for all vehicles, the loads of every vehicle
-in one compiled call per physics step (:func:`~reef_sb3.envs.torpedo.fleet_loads`), and the
+in one compiled call per physics step (:func:`~reef_sb3.envs.torpedo_loads.fleet_loads`), and the
 detector, observations and rewards of every vehicle in one compiled call per step
 (:func:`observe_fleet`), all through the kernels the single env uses.
 """
@@ -37,7 +37,8 @@ from reef_sb3.envs.reef_auv import (
     initial_context,
     validate_auv_context,
 )
-from reef_sb3.envs.torpedo import TorpedoFleet, actuator_command
+from reef_sb3.envs.torpedo import TorpedoFleet
+from reef_sb3.envs.torpedo_loads import actuator_command
 from reef_sb3.tasks import Task, TaskSampler, resolve_tasks
 
 __all__ = ["ReefAUVVecEnv", "observe_fleet"]
@@ -75,7 +76,7 @@ def observe_fleet(
     :func:`~reef_sb3.envs.reef_auv._outcome` as the single env, vehicle by vehicle.
 
     :param state: (M, 13) rigid-body states in the order of ``index``
-        (:data:`~reef_sb3.envs.torpedo.STATE_FIELDS`), world frame.
+        (:data:`~reef_sb3.envs.torpedo_loads.STATE_FIELDS`), world frame.
     :param origins: (N, 2) world position of each sub-env's start [m].
     :param steps: (N,) steps since each reset (the time is ``steps / ctrl_freq`` s).
     :param ox: ``ox, oy, found`` (N, n) and ``found_per_type`` (N, 4): the organisms

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonito
 import reef_sb3
 from reef_sb3 import DDQN, ReefAUVVecEnv, VecContextObservation
 from reef_sb3.envs import ReefAUVEnv
-from reef_sb3.envs.torpedo import (
+from reef_sb3.envs.torpedo_loads import (
     ACTUATOR_FIELDS,
     fleet_loads,
     substep_loads,
