@@ -1,18 +1,15 @@
 """Multi-task evaluation: per-task returns and success, per-split IQM, results files.
 
-See :mod:`reef_sb3.evaluation.multitask` (evaluator, callback, logger keys),
+See :mod:`reef_sb3.evaluation.multitask` (evaluator, logger keys),
+:mod:`reef_sb3.evaluation.callback` (the evaluator as an SB3 callback),
 :mod:`reef_sb3.evaluation.episodes` (batched episodes), :mod:`reef_sb3.evaluation.seeding`
 (the seed of each episode) and :mod:`reef_sb3.evaluation.results` (the ``.npz`` results
 format).
 """
 
+from reef_sb3.evaluation.callback import MultiTaskEvalCallback
 from reef_sb3.evaluation.episodes import Episodes, SingleEpisodeVecEnv, play_episodes
-from reef_sb3.evaluation.multitask import (
-    MultiTaskEvalCallback,
-    MultiTaskEvaluator,
-    tag_name,
-    wrapper_of,
-)
+from reef_sb3.evaluation.multitask import MultiTaskEvaluator, tag_name, wrapper_of
 from reef_sb3.evaluation.results import (
     FORMAT_VERSION,
     LEGACY_EPISODE_SEEDING,
