@@ -54,6 +54,9 @@ OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
 )
 """Name and size of each observation block, in order (43 entries)."""
 OBSERVATION_DIM = 43
+SPEED_SCALE = 2.0
+"""Speed [m/s] that ``normalize_observation`` divides velocities by (the vehicle makes about
+1.8 m/s at full thrust)."""
 
 FAILURE_REASONS: tuple[str, ...] = ("", "left_search_area")
 """``info["failure_reason"]`` by failure code (0: none)."""
@@ -188,6 +191,9 @@ class ReefAUVConfig:
     """Heading at the start, counter-clockwise from world +x [deg]."""
     vehicle: TorpedoParams | None = None
     """Vehicle parameters (``None``: :class:`~reef_sb3.envs.torpedo_params.TorpedoParams()`)."""
+    normalize_observation: bool = False
+    """Divide each observation block by a fixed scale (:attr:`observation_scale`) so that
+    every entry is of order one: the same state, in other units. ``False``: raw SI values."""
 
     counts: np.ndarray = field(init=False, repr=False)
     """(4,) int64 organisms per type (derived)."""
@@ -201,6 +207,11 @@ class ReefAUVConfig:
     """The vehicle parameters in use (derived)."""
     action_table: tuple[tuple[float, float], ...] = field(init=False, repr=False)
     """(thrust fraction, rudder angle [deg]) of each action, by index (derived)."""
+    observation_scale: np.ndarray = field(init=False, repr=False)
+    """(43,) float32 factors of the observation with ``normalize_observation`` (derived):
+    ``x`` by ``1 / failure_distance``, ``v`` by ``1 / SPEED_SCALE``, ``t`` by ``1 /`` the
+    episode's duration (``max_steps / ctrl_freq``), ``l`` and ``n`` by ``1 /`` the type's
+    organism count (fractions of the type, as ``p`` is); ``r`` and ``p`` by 1."""
     reward_params: np.ndarray = field(init=False, repr=False)
     """(5,) float64 ``(reward_success, reward_fail, reward_new, step_penalty,
     failure_distance)`` as the reward kernel reads them (derived)."""
@@ -222,8 +233,21 @@ class ReefAUVConfig:
             raise TypeError(f"vehicle must be a TorpedoParams, got {type(self.vehicle).__name__}")
         bearings = np.radians(np.asarray(self.area_bearings_deg, dtype=np.float64))
         centres = self.area_distance * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
+        per_type = 1.0 / np.repeat(np.maximum(counts, 1), 4)
+        scale = np.concatenate(
+            [
+                np.full(2, 1.0 / self.failure_distance),
+                np.ones(2),
+                np.full(2, 1.0 / SPEED_SCALE),
+                [self.ctrl_freq / self.max_steps],
+                np.ones(4),
+                per_type,
+                per_type,
+            ]
+        )
         derived = {
             "counts": counts.copy(),
+            "observation_scale": scale.astype(np.float32),
             "area_centres": centres,
             "substeps": int(self.pyb_freq) // int(self.ctrl_freq),
             "start_heading": math.radians(self.start_heading_deg),
@@ -271,7 +295,16 @@ class ReefAUVConfig:
         n_max = np.repeat(self.counts, 4).astype(np.float32)
         low = np.concatenate([[-x_max, -x_max, -1, -1, -v_max, -v_max, 0], np.zeros(4 + 32)])
         high = np.concatenate([[x_max, x_max, 1, 1, v_max, v_max, t_max], np.ones(4), n_max, n_max])
-        return spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        return spaces.Box(
+            self.observation(low.astype(np.float32)), self.observation(high.astype(np.float32))
+        )
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        """A new float32 array: ``obs`` (..., 43) in raw SI values, scaled by
+        :attr:`observation_scale` with ``normalize_observation``, else copied."""
+        if self.normalize_observation:
+            return obs * self.observation_scale
+        return obs.copy()
 
 
 # ----------------------------------------------------------------------------------------
@@ -383,7 +416,8 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
     no-op: no thrust, fins neutral.
 
     ## Observation space
-    ``Box(43,)`` float32 (raw SI values, not normalised), blocks in
+    ``Box(43,)`` float32 (raw SI values; divided by fixed scales with
+    ``normalize_observation=True``, see :attr:`ReefAUVConfig.observation_scale`), blocks in
     :data:`OBSERVATION_LAYOUT` order: ``x`` (2) position
     relative to the start, world frame [m]; ``r`` (2) heading ``(cos psi, sin psi)``; ``v`` (2)
     velocity over ground, world frame [m/s]; ``t`` (1) time [s]; ``p`` (4) fraction of each
@@ -507,7 +541,7 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         self._steps = 0
         self._track = []
         self._observe()
-        return self._obs.copy(), self._info(0)
+        return self.config.observation(self._obs), self._info(0)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._client is None:
@@ -528,7 +562,8 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         truncated = not terminated and self._steps >= self.max_steps
         if self.render_mode == "human":
             self.render()
-        return self._obs.copy(), reward, terminated, truncated, self._info(failure)
+        obs = self.config.observation(self._obs)
+        return obs, reward, terminated, truncated, self._info(failure)
 
     def _observe(self) -> tuple[float, bool, int]:
         """Fill ``self._obs`` at the vehicle's state and run the detector; return the step's

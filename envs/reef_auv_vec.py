@@ -347,7 +347,7 @@ class ReefAUVVecEnv(VecEnv):
         self._ended[:] = False
         self._active = np.arange(self.num_envs)
         self.reset_infos = self._observe_reset(self._active)
-        return self._obs.copy()
+        return self.config.observation(self._obs)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = self._check_actions(actions)
@@ -372,7 +372,7 @@ class ReefAUVVecEnv(VecEnv):
         infos = self._infos(range(self.num_envs), truncated.tolist(), ended)
         finished = np.flatnonzero(dones & ~ended)
         for i in finished.tolist():
-            infos[i]["terminal_observation"] = self._obs[i].copy()
+            infos[i]["terminal_observation"] = self.config.observation(self._obs[i])
         if len(finished):
             if self.auto_reset:
                 for i in finished.tolist():
@@ -387,7 +387,7 @@ class ReefAUVVecEnv(VecEnv):
                     self.fleet.freeze(i)
                 self._ended[finished] = True
                 self._active = np.flatnonzero(~self._ended)
-        return self._obs.copy(), rewards, dones, infos
+        return self.config.observation(self._obs), rewards, dones, infos
 
     def close(self) -> None:
         """Release the PyBullet client (idempotent)."""

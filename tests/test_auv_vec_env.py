@@ -69,6 +69,7 @@ def split_infos(infos: list[dict]) -> tuple[list[dict], list[np.ndarray | None]]
     [
         ("contexts", {"max_steps": 70}),
         ("task_set", {"max_steps": 60, "organisms_per_type": 3, "detection_radius": 3.0}),
+        ("contexts", {"max_steps": 70, "normalize_observation": True}),
     ],
 )
 def test_eight_batched_vehicles_match_eight_single_envs(source, env_kwargs):

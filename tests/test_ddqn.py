@@ -107,3 +107,30 @@ def test_save_load_round_trips(tmp_path):
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
     )
+
+
+def test_reward_scale_scales_what_the_learner_stores_not_what_the_env_reports(tmp_path):
+    model = DDQN("MlpPolicy", "CartPole-v1", learning_starts=50, buffer_size=500, seed=1,
+                 reward_scale=0.01)  # fmt: skip
+    model.learn(200)
+    stored = model.replay_buffer.rewards[: model.replay_buffer.size()]
+    np.testing.assert_allclose(stored, 0.01)  # CartPole pays 1 per step
+    assert all(info["r"] >= 8 for info in model.ep_info_buffer)  # Monitor: unscaled returns
+    model.save(tmp_path / "scaled")
+    assert DDQN.load(tmp_path / "scaled").reward_scale == 0.01
+
+
+@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), float("inf"), "abc", True])
+def test_bad_reward_scales_are_rejected(bad):
+    with pytest.raises(ValueError, match="reward_scale must be a finite number > 0"):
+        DDQN("MlpPolicy", "CartPole-v1", reward_scale=bad)
+
+
+def test_reward_scale_and_vec_normalize_do_not_mix():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env("CartPole-v1"))
+    with pytest.raises(ValueError, match="cannot be used with a VecNormalize env"):
+        DDQN("MlpPolicy", env, reward_scale=0.1)
+    DDQN("MlpPolicy", env)  # the default scale is fine

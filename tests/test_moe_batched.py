@@ -280,6 +280,8 @@ def test_train_experts_trains_batched_by_default_and_qrdqn_sequentially():
         (TASKS, {"batch_size": 0}, ValueError, "batch_size must be >= 1"),
         (TASKS, {"policy_kwargs": {"optimizer_class": th.optim.SGD}}, ValueError, "Adam"),
         (task_set("reef_grid/test"), {}, ValueError, "2 tasks"),
+        (TASKS, {"reward_scale": 0.0}, ValueError, "reward_scale must be a finite number > 0"),
+        (TASKS, {"expert_algo": "dqn", "reward_scale": 0.5}, ValueError, "needs DDQN experts"),
     ],
 )
 def test_bad_arguments_raise_clear_errors(tasks, kwargs, error, match):
@@ -329,3 +331,19 @@ def test_compare_sequential_batched_returns_both_learning_curves():
         assert curves["wall_s"][mode] > 0
     # the same seed gives the same untrained experts: the first evaluation agrees
     np.testing.assert_array_equal(curves["sequential"].returns[0], curves["batched"].returns[0])
+
+
+def test_reward_scale_scales_the_stored_rewards_and_passes_to_the_experts(tmp_path):
+    kwargs = {"buffer_size": 500, "learning_starts": 50, "policy_kwargs": {"net_arch": [16]}}
+    plain = BatchedExperts("MlpPolicy", grid_env(), TASKS, seed=3, **kwargs)
+    scaled = BatchedExperts("MlpPolicy", grid_env(), TASKS, seed=3, reward_scale=0.1, **kwargs)
+    plain.learn(40)  # before learning_starts: the same actions, so the same rewards
+    scaled.learn(40)
+    rows = slice(0, 40)
+    assert np.any(plain.replay_buffer.rewards[rows] != 0)
+    np.testing.assert_allclose(scaled.replay_buffer.rewards[rows],
+                               plain.replay_buffer.rewards[rows] * 0.1, rtol=1e-6)  # fmt: skip
+    assert {e.reward_scale for e in scaled.experts} == {0.1}
+    scaled.save(tmp_path / "moe")
+    again = BatchedExperts.from_mixture(MixtureOfExperts.load(tmp_path / "moe"), grid_env())
+    assert again.reward_scale == 0.1

@@ -36,6 +36,31 @@ def test_observation_has_43_documented_entries():
     env.close()
 
 
+def test_normalized_observation_is_the_raw_one_in_units_of_order_one():
+    kwargs = {"context": (0.5, 0.0, 0.0, 1, 0, 0, 0), "organisms_per_type": 40, "max_steps": 120}
+    raw, scaled = ReefAUVEnv(**kwargs), ReefAUVEnv(normalize_observation=True, **kwargs)
+    rng = np.random.default_rng(3)
+    obs_r, _ = raw.reset(seed=5)
+    obs_s, _ = scaled.reset(seed=5)
+    largest = np.zeros(43)
+    for _ in range(400):
+        action = int(rng.integers(5))
+        obs_r, rew_r, term_r, trunc_r, _ = raw.step(action)
+        obs_s, rew_s, term_s, trunc_s, _ = scaled.step(action)
+        # x / 10 m, v / 2 m/s, t / 60 s, counts / 40 organisms; the dynamics untouched
+        scale = np.array([0.1, 0.1, 1, 1, 0.5, 0.5, 1 / 60] + [1] * 4 + [1 / 40] * 32)
+        np.testing.assert_allclose(obs_s, obs_r * scale, rtol=1e-6, atol=1e-7)
+        assert (rew_s, term_s, trunc_s) == (rew_r, term_r, trunc_r)
+        assert scaled.observation_space.contains(obs_s)
+        largest = np.maximum(largest, np.abs(obs_s))
+        if term_r or trunc_r:
+            raw.reset()
+            scaled.reset()
+    assert largest.max() <= 1.5 and largest[0] > 0.5 and largest[4] > 0.2  # order one, not raw
+    raw.close()
+    scaled.close()
+
+
 def small_env(context=RED_ONLY, counts=(2, 1, 1, 1), **kwargs) -> ReefAUVEnv:
     """An env whose organisms are placed by hand after ``reset`` (far away by default)."""
     env = ReefAUVEnv(context=context, organisms_per_type=counts, **kwargs)

@@ -14,6 +14,7 @@ pieces are in :mod:`reef_sb3.ddqn.lean`); see :meth:`DDQN.train` and :class:`DDQ
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -84,6 +85,13 @@ class DDQN(DQN):
     (see :meth:`train`, :class:`DDQNPolicy` and :meth:`_store_transition`;
     ``bench/speed_learner.py`` measures it against SB3's ``DQN``).
 
+    - **reward_scale**: the rewards stored in the replay buffer are the env's times
+      ``reward_scale`` (default 1: unchanged), so the Q-values and TD errors are in scaled
+      units while the env, its ``Monitor`` and every evaluation keep the task's own rewards.
+      The greedy policy of a scaled task is the same; what changes is how the Huber loss
+      (quadratic only for TD errors below 1) and ``max_grad_norm`` treat the errors. On
+      ``ReefAUV-v0`` (terminal rewards of +-1000) the zoo config uses 0.01 (README).
+
     :param policy: the policy model to use (``"MlpPolicy"``, ``"CnnPolicy"``,
         ``"MultiInputPolicy"``, or a class). The names are SB3's DQN policies with
         :class:`~reef_sb3.ddqn.lean.LeanQPolicy` mixed in (:class:`DDQNPolicy` and the
@@ -91,7 +99,11 @@ class DDQN(DQN):
         from an older save, are replaced by these.
     :param env: the environment to learn from (if registered in Gym, can be str)
     :param args: positional arguments of :class:`stable_baselines3.DQN`
+    :param reward_scale: factor of the rewards the learner stores (above); finite, > 0.
     :param kwargs: keyword arguments of :class:`stable_baselines3.DQN`
+    :raises ValueError: ``reward_scale`` not a finite number > 0, or other than 1 with a
+        ``VecNormalize`` env (which stores the unnormalised reward itself: scale with its
+        ``norm_reward`` or with ``reward_scale``, not both).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -100,7 +112,16 @@ class DDQN(DQN):
         "MultiInputPolicy": MultiInputPolicy,
     }
 
+    def __init__(self, *args: Any, reward_scale: float = 1.0, **kwargs: Any) -> None:
+        self.reward_scale = check_reward_scale(reward_scale)
+        super().__init__(*args, **kwargs)
+
     def _setup_model(self) -> None:
+        if self.reward_scale != 1.0 and self._vec_normalize_env is not None:
+            raise ValueError(
+                f"reward_scale={self.reward_scale:g} cannot be used with a VecNormalize env: "
+                "it stores the unnormalised reward; scale with its norm_reward instead"
+            )
         self.policy_class = _LEAN_POLICIES.get(self.policy_class, self.policy_class)
         super()._setup_model()
         self._lean_parts: _LeanParts | None = None
@@ -340,8 +361,11 @@ class DDQN(DQN):
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        """SB3's ``_store_transition``, without its copy of ``new_obs`` where nothing in it is
-        replaced (no VecNormalize, no episode ended: ``replay_buffer.add`` copies anyway)."""
+        """SB3's ``_store_transition`` of ``reward * reward_scale``, without its copy of
+        ``new_obs`` where nothing in it is replaced (no VecNormalize, no episode ended:
+        ``replay_buffer.add`` copies anyway)."""
+        if self.reward_scale != 1.0:
+            reward = reward * self.reward_scale
         if (
             self._vec_normalize_env is not None
             or not isinstance(new_obs, np.ndarray)
@@ -352,6 +376,17 @@ class DDQN(DQN):
         self._last_original_obs = self._last_obs
         replay_buffer.add(self._last_original_obs, new_obs, buffer_action, reward, dones, infos)  # type: ignore[arg-type]
         self._last_obs = new_obs
+
+
+def check_reward_scale(reward_scale: Any) -> float:
+    """``reward_scale`` as a float, or ``ValueError`` unless it is a finite number > 0."""
+    try:
+        value = float(reward_scale)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(reward_scale, bool) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
+    return value
 
 
 class _LeanParts:

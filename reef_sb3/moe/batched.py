@@ -73,6 +73,7 @@ from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
 from stable_baselines3.dqn.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from torch.nn import functional as F
 
+from reef_sb3.ddqn.ddqn import DDQN, check_reward_scale
 from reef_sb3.moe.expert_buffer import ExpertReplayBuffer
 from reef_sb3.moe.mixture import MixtureOfExperts
 from reef_sb3.moe.resolve import finite_tasks, resolve_algo
@@ -135,6 +136,8 @@ class BatchedExperts(OffPolicyAlgorithm):
         :meth:`reef_sb3.DDQN.compute_target`) or ``"dqn"`` (SB3's max target). QR-DQN and
         other algorithms train sequentially: ``train_experts(..., batched=False)``.
     :param dispatch: the mixture's dispatch rule, ``"nearest"`` or ``"exact"``.
+    :param reward_scale: factor of the rewards the experts store (:class:`reef_sb3.DDQN`'s
+        ``reward_scale``; > 0, default 1); other than 1 needs ``DDQN`` experts.
     :param seed: seeds the trainer (sampling, exploration) and the envs (sub-env ``i`` with
         ``seed + i``); expert ``i`` is built with ``seed + i``, so its initial network is the
         one ``expert_algo(policy, env, seed=seed + i)`` would have.
@@ -188,10 +191,17 @@ class BatchedExperts(OffPolicyAlgorithm):
         seed: int | None = None,
         device: th.device | str = "auto",
         dispatch: str = "nearest",
+        reward_scale: float = 1.0,
         _init_setup_model: bool = True,
     ) -> None:
         self.task_set: TaskSet = finite_tasks(tasks)
         self.expert_class: type[DQN] = resolve_algo(expert_algo)  # type: ignore[assignment]
+        self.reward_scale = check_reward_scale(reward_scale)
+        if self.reward_scale != 1.0 and not issubclass(self.expert_class, DDQN):
+            raise ValueError(
+                f"reward_scale={self.reward_scale:g} needs DDQN experts (expert_algo='ddqn'); "
+                f"{self.expert_class.__name__} has no reward_scale"
+            )
         self._target_kind = batched_target(self.expert_class)
         if self._target_kind is None:
             raise ValueError(
@@ -288,6 +298,8 @@ class BatchedExperts(OffPolicyAlgorithm):
         """The ``DQN`` keyword arguments each expert is built with: the trainer's."""
         kwargs = {key: copy.deepcopy(getattr(self, key)) for key in _EXPERT_HYPERPARAMETERS}
         kwargs["stats_window_size"] = self._stats_window_size
+        if issubclass(self.expert_class, DDQN):
+            kwargs["reward_scale"] = self.reward_scale
         return kwargs
 
     def _make_expert(self, index: int) -> DQN:
@@ -543,6 +555,8 @@ class BatchedExperts(OffPolicyAlgorithm):
             if not callback.on_step():
                 return RolloutReturn(num_collected_steps, num_collected_episodes, False)
             self._update_info_buffer(infos, dones)
+            if self.reward_scale != 1.0:
+                rewards = rewards * self.reward_scale
             self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
             self._on_step()
@@ -759,6 +773,10 @@ class BatchedExperts(OffPolicyAlgorithm):
                 raise ValueError(f"the experts' {key} differ: {values}")
             hyperparams[key] = copy.deepcopy(values[0])
         hyperparams["stats_window_size"] = experts[0]._stats_window_size
+        scales = [float(getattr(e, "reward_scale", 1.0)) for e in experts]
+        if any(v != scales[0] for v in scales):
+            raise ValueError(f"the experts' reward_scale differ: {scales}")
+        hyperparams["reward_scale"] = scales[0]
         # SB3 fills in the buffer class it picked (and n-step kwargs): back to the choice.
         if hyperparams["replay_buffer_class"] in (ReplayBuffer, NStepReplayBuffer):
             buffer_kwargs = dict(hyperparams["replay_buffer_kwargs"])

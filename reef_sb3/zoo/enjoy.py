@@ -203,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 # Run lookup and loading
 # --------------------------------------------------------------------------------------------
 
+
 def _infer_env_name(run_dir: str) -> EnvironmentName:
     """The env of a run folder: its single ``<env>/args.yml``."""
     found = sorted(glob.glob(os.path.join(glob.escape(run_dir), "*", "args.yml")))

@@ -496,9 +496,7 @@ class TuningMixin:
     def objective(self, trial: optuna.Trial) -> float:
         algo, n_timesteps = self.algo, int(self.n_timesteps)  # type: ignore[attr-defined]
         kwargs = copy.deepcopy(self._hyperparams)  # type: ignore[attr-defined]
-        sampled = HYPERPARAMS_SAMPLER[algo](
-            trial, getattr(self, "n_actions", 0), self.n_envs, {}
-        )  # type: ignore[attr-defined]
+        sampled = HYPERPARAMS_SAMPLER[algo](trial, getattr(self, "n_actions", 0), self.n_envs, {})  # type: ignore[attr-defined]
         policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
         policy_kwargs.update(sampled.pop("policy_kwargs", {}))
         kwargs.update(sampled, policy_kwargs=policy_kwargs)
@@ -653,8 +651,10 @@ class TuningMixin:
         (folder / "top_trials.md").write_text(f"# Top trials of {study.study_name}\n\n{table}")
         print(f"Best trial {best.number}: train IQM {best.value:.4g}")
         print(table)
-        print(f"Best hyperparameters: {best_path} (reef-train --algo {self.algo} "  # type: ignore[attr-defined]
-              f"--env {self.env_name.gym_id} -conf {best_path})")  # type: ignore[attr-defined]
+        print(
+            f"Best hyperparameters: {best_path} (reef-train --algo {self.algo} "  # type: ignore[attr-defined]
+            f"--env {self.env_name.gym_id} -conf {best_path})"
+        )  # type: ignore[attr-defined]
         self._write_importances(study, folder)
         if not self.no_optim_plots:  # type: ignore[attr-defined]
             self._write_plots(study, folder)
