@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: install run rollout test bench figures clean
+.PHONY: install run rollout test bench figures tune-auv clean
 
 install: $(STAMP)
 
@@ -33,6 +33,15 @@ figures: install
 	$(PY) -m reef_sb3.experiment report $(EXPERIMENT) --reps 5000
 	mkdir -p docs/figures
 	cp $(EXPERIMENT)/report/*.png $(EXPERIMENT)/report/summary.md docs/figures/
+
+# The Optuna study behind zoo_configs/ddqn.yml's ReefAUV-v0 entry (zoo_configs/tuned/): the
+# train-task IQM at 250k steps, 12 trials in all; run it in several processes at once (they
+# share the study) with `make tune-auv & make tune-auv`.
+TUNE := $(OUT)/tuning
+tune-auv: install
+	$(PY) -m reef_sb3.train --algo ddqn --env ReefAUV-v0 -conf zoo_configs/ddqn.yml -optimize \
+	  --max-total-trials 12 -n 250000 --n-evaluations 5 --eval-episodes 3 --sampler tpe \
+	  --pruner median --n-startup-trials 5 -f $(TUNE) --seed 0 --verbose 0
 
 rollout: install
 	$(PY) -m reef_sb3.rollout --out $(OUT)/rollout

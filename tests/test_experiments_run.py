@@ -60,6 +60,9 @@ def test_tiny_grid_writes_a_results_file_per_method_and_seed(pool_grid):
         root = pool_grid / "runs" / method / f"seed_{seed}"
         state = json.loads((root / "done.json").read_text())
         assert state["seed"] == seed and Path(state["results"]) == path
+        # a finished run keeps its models and results, not its replay buffers
+        assert not list(root.glob("**/*replay_buffer*.pkl"))
+        assert state["replay_buffers_deleted_bytes"] >= 0
     description = json.loads((pool_grid / "experiment.json").read_text())
     assert description["name"] == "minigrid-fixed" and description["preset"] == "paper"
     assert description["seeds"] == [0, 1] and description["methods"] == ["cddqn", "moe"]
@@ -128,6 +131,10 @@ def test_seed_and_budget_flags():
     assert plan.configs["cddqn"]["policy_kwargs"] == "dict(net_arch=[128, 128])"
     moe_eval = plan.configs["moe"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]
     assert moe_eval["eval_freq"] == plan.budget.eval_freq == 5000
+    assert {job.save_freq for job in plan.jobs()} == {5000}  # 10k steps: one per evaluation
+    # paper budgets: about five checkpoints per run, on evaluation points
+    assert {job.save_freq for job in make_plan("auv").jobs()} == {50_000}
+    assert {job.save_freq for job in make_plan("minigrid-fixed").jobs()} == {200_000}
     paper = make_plan("minigrid-random")
     assert paper.budget.steps == 5_000_000 and len(paper.seeds) == 10
     callback = paper.configs["cddqn"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]
@@ -151,3 +158,17 @@ def test_ray_backend_gives_the_same_results_as_the_process_pool(pool_grid, tmp_p
         np.testing.assert_array_equal(a.timesteps, b.timesteps)
         np.testing.assert_array_equal(a.returns, b.returns)
         np.testing.assert_array_equal(a.successes, b.successes)
+
+
+def test_marking_a_run_done_deletes_its_replay_buffers_only(tmp_path):
+    from reef_sb3.experiments.runner import Job, _mark_done
+
+    job = Job("moe", 0, ENV, "c.yml", str(tmp_path / "seed_0"), str(tmp_path), 100, 50)
+    run = tmp_path / "seed_0" / "moe" / f"{ENV}_1"
+    run.mkdir(parents=True)
+    for name in ("replay_buffer.pkl", "rl_model_replay_buffer_50_steps.pkl"):
+        (run / name).write_bytes(b"x" * 1000)
+    (run / f"{ENV}.zip").write_bytes(b"model")
+    state = _mark_done(job, run, time.time(), "test")
+    assert state["replay_buffers_deleted_bytes"] == 2000
+    assert sorted(p.name for p in run.iterdir()) == [f"{ENV}.zip"]

@@ -44,3 +44,47 @@ def test_cddqn_learns_the_fixed_grid_train_tasks():
     print(f"cDDQN mean train return: untrained {untrained:.1f}, after 50k steps {trained:.1f}")
     assert untrained <= UNTRAINED_AT_MOST
     assert trained >= TRAINED_AT_LEAST, f"mean train return {trained} after 50k steps"
+
+
+AUV_HYPERPARAMS = (
+    "learning_rate", "learning_starts", "batch_size", "gamma", "train_freq",
+    "target_update_interval", "exploration_fraction", "exploration_final_eps", "n_steps",
+    "reward_scale",
+)  # fmt: skip
+"""The keys of ``zoo_configs/ddqn.yml``'s ``ReefAUV-v0`` entry the AUV learning test uses."""
+AUV_TASK = "none/red"
+"""Still water, red organisms of interest: a return above -50 needs organisms found."""
+AUV_UNTRAINED_AT_MOST = -45.0
+"""An untrained policy finds nothing: it leaves the area (about -1000) or circles in place
+for the 500 steps (-0.1 each: -50 at best)."""
+AUV_TRAINED_AT_LEAST = -40.0
+"""Staying in the area for the whole episode and finding more than 10 organisms. Measured
+after 50k steps: 5 (seed 0); 72 and -24 after 40k steps with seeds 1 and 2."""
+
+
+@pytest.mark.slow
+def test_cddqn_learns_to_search_the_auv_reef_with_the_zoo_config():
+    """About a CPU minute: the committed AUV config (observation scaling, reward scale,
+    3-step returns) on one task. It fails if the learner, the config or the task breaks."""
+    import yaml
+
+    from reef_sb3.experiments.specs import CONFIG_DIR
+    from reef_sb3.tasks import task_set
+
+    config = yaml.safe_load((CONFIG_DIR / "ddqn.yml").read_text())["ReefAUV-v0"]
+    env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k != "tasks"}
+    assert env_kwargs == {"normalize_observation": True}
+    hyperparams = {key: config[key] for key in AUV_HYPERPARAMS}
+    policy_kwargs = eval(config["policy_kwargs"], {"dict": dict})  # "dict(net_arch=[...])"
+    task = task_set("reef_auv/train").get(AUV_TASK)
+    env = ContextObservation(gym.make("ReefAUV-v0", tasks=task, **env_kwargs))
+    model = DDQN("MlpPolicy", env, buffer_size=50_000, policy_kwargs=policy_kwargs, seed=0,
+                 **hyperparams)  # fmt: skip
+    evaluator = MultiTaskEvaluator("ReefAUV-v0", [task], n_eval_episodes=5,
+                                   env_kwargs=env_kwargs)  # fmt: skip
+    untrained = evaluator.evaluate(model, 0)["train"]["mean_return"]
+    model.learn(50_000)
+    result = evaluator.evaluate(model, 50_000)["train"]
+    print(f"cDDQN on {AUV_TASK}: untrained {untrained:.1f}, after 50k steps {result}")
+    assert untrained <= AUV_UNTRAINED_AT_MOST
+    assert result["mean_return"] >= AUV_TRAINED_AT_LEAST

@@ -205,6 +205,10 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_checkpoint(tmp_path)
             ["--algo", "ddqn", "--env", ENV, "-params", "learning_rat:0.1"],
             "unknown hyperparameter(s) ['learning_rat']",
         ),
+        (  # DDQN's own keyword (its base DQN's are accepted too) is checked by DDQN
+            ["--algo", "ddqn", "--env", ENV, "-params", "reward_scale:-1"],
+            "reward_scale must be a finite number > 0, got -1",
+        ),
         (  # the lock-step chunks are gone: the callback's eval_freq gives the curve's points
             ["--algo", "moe", "--env", ENV, "-params", "chunk_steps:100"],
             "unknown hyperparameter(s) ['chunk_steps'] for moe",

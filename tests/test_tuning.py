@@ -139,6 +139,12 @@ def test_a_study_stores_train_and_test_iqm_and_writes_a_trainable_best_config(
         assert math.isfinite(trial.user_attrs["test_iqm"])
         assert sorted(trial.intermediate_values) == [1, 2]
         assert {"learning_rate", "net_width", "train_freq"} <= set(trial.params)
+    # the first trial is the config's own hyperparameters (DQN's defaults where it is silent)
+    first = study.trials[0]
+    assert first.user_attrs["source"] == "config"
+    assert first.params["learning_rate"] == 1e-4 and first.params["batch_size"] == 32
+    assert first.params["n_steps"] == 1 and first.params["reward_scale"] == 1.0
+    assert [t.user_attrs.get("source") for t in study.trials[1:]] == [None] * (n_trials - 1)
     report = tmp_path / "logs" / algo / f"{algo}_{ENV}"
     table = (report / "top_trials.md").read_text()
     assert "test IQM" in table and table.count("\n") == n_trials + 4
@@ -238,6 +244,20 @@ def test_bad_input_stops_with_one_message(tmp_path, args, message):
     assert message in done.stderr
     errors = [line for line in done.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1, done.stderr[-2000:]
+
+
+def test_config_params_map_a_config_onto_the_search_space():
+    from reef_sb3.zoo.tuning import config_params
+
+    config = {"learning_rate": 3e-4, "buffer_size": 250_000, "n_steps": 3, "reward_scale": 0.01,
+              "policy_kwargs": {"net_arch": [128, 128]}, "exploration_final_eps": 0.5}  # fmt: skip
+    params = config_params(config, n_timesteps=250_000)
+    assert params["learning_rate"] == 3e-4 and params["n_steps"] == 3
+    assert params["reward_scale"] == 0.01 and params["net_width"] == 128
+    assert params["buffer_size"] == 500_000  # the smallest choice that holds the whole budget
+    assert params["batch_size"] == 32 and params["gamma"] == 0.99  # DQN's defaults
+    assert "exploration_final_eps" not in params  # outside the space: left to the sampler
+    assert config_params({"buffer_size": 20_000}, 10**6)["buffer_size"] == 50_000
 
 
 def test_best_config_merges_tuned_keys_over_the_config():

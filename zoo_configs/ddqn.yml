@@ -45,7 +45,11 @@ ReefAUV-v0:
   policy_kwargs: "dict(net_arch=[128, 128])" # paper: 2 x 128 (AUV)
   env_kwargs:
     tasks: reef_auv/train                  # paper: 5 currents x 4 organism types
+    normalize_observation: true            # ours: the paper's state in units of order one
   buffer_size: 250000                      # ours: the whole budget
+  reward_scale: 0.01                       # ours: +-1000 terminal rewards become +-10
+  n_steps: 3                               # ours: 3-step returns
+  exploration_final_eps: 0.05              # ours: 10 % random actions drift the vehicle out
   callback:
     - reef_sb3.MultiTaskEvalCallback:
         env_id: ReefAUV-v0

@@ -47,7 +47,11 @@ ReefAUV-v0:
   policy_kwargs: "dict(net_arch=[128, 128])" # paper
   env_kwargs:
     tasks: reef_auv/train                  # paper: 20 experts
+    normalize_observation: true            # ours, as cDDQN (ddqn.yml)
   buffer_size: 250000                      # ours
+  reward_scale: 0.01                       # ours, as cDDQN
+  n_steps: 3                               # ours, as cDDQN
+  exploration_final_eps: 0.05              # ours, as cDDQN
   callback:
     - reef_sb3.MultiTaskEvalCallback:
         env_id: ReefAUV-v0

@@ -10,7 +10,7 @@ Folder layout of an experiment ``<out>``::
         <algo>/<env>_1/                   reef-train's run folder
             results.npz                   learning curves (reef_sb3.evaluation format)
             <env>.zip                     final model (cDDQN) or mixture (MoE)
-            rl_model_<k>_steps.zip        checkpoints (every evaluation point)
+            rl_model_<k>_steps.zip        checkpoints (CHECKPOINTS_PER_RUN of them)
     <out>/partial/<method>/seed_<s>.<n>/  unfinished runs moved aside (never deleted)
 
 cDDQN: one ``reef-train --algo ddqn`` per seed. MoE: one ``reef-train --algo moe`` per seed
@@ -19,7 +19,9 @@ expert).
 
 Re-running skips finished runs (``done.json``, or the final model present) and redoes
 unfinished ones: a run with a checkpoint is resumed (``reef-train --resume``), any other
-unfinished run is moved to ``<out>/partial/`` and started again.
+unfinished run is moved to ``<out>/partial/`` and started again. A finished run's replay
+buffers (``*replay_buffer*.pkl``, gigabytes at the paper's budgets, of no use once the run is
+done) are deleted when ``done.json`` is written.
 """
 
 from __future__ import annotations
@@ -45,6 +47,11 @@ from reef_sb3.experiments.specs import (
     resolve_config,
 )
 
+CHECKPOINTS_PER_RUN = 5
+"""About how many checkpoints a run writes: every ``CHECKPOINTS_PER_RUN``-th of the budget,
+rounded to a whole number of evaluation intervals (at least one). Each checkpoint of a paper
+run writes its replay buffer (up to 1.7 GB for the AUV MoE), so one per evaluation would cost
+minutes per run; a crash loses at most a fifth of a run."""
 DONE_FILE = "done.json"
 """Marker written into a run's folder when it finished."""
 EXPERIMENT_FILE = "experiment.json"
@@ -122,7 +129,7 @@ class Plan:
 
     def jobs(self) -> list[Job]:
         """The grid, method-major."""
-        save_freq = max(self.budget.eval_freq, 1)
+        save_freq = checkpoint_interval(self.budget.steps, self.budget.eval_freq)
         return [
             Job(
                 method,
@@ -137,6 +144,13 @@ class Plan:
             for method in self.methods
             for seed in self.seeds
         ]
+
+
+def checkpoint_interval(steps: int, eval_freq: int) -> int:
+    """Steps per policy between checkpoints (:data:`CHECKPOINTS_PER_RUN`): a multiple of
+    ``eval_freq`` (>= 1), so checkpoints fall on evaluation points."""
+    eval_freq = max(int(eval_freq), 1)
+    return eval_freq * max(1, round(int(steps) / CHECKPOINTS_PER_RUN / eval_freq))
 
 
 def make_plan(
@@ -240,6 +254,10 @@ def _move_aside(job: Job) -> str:
 
 
 def _mark_done(job: Job, run_dir: Path, started: float, how: str) -> dict[str, Any]:
+    freed = 0
+    for buffer in sorted(run_dir.glob("*replay_buffer*.pkl")):
+        freed += buffer.stat().st_size
+        buffer.unlink()
     state = {
         "method": job.method,
         "seed": job.seed,
@@ -250,6 +268,7 @@ def _mark_done(job: Job, run_dir: Path, started: float, how: str) -> dict[str, A
         "how": how,
         "wall_s": round(time.time() - started, 1),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "replay_buffers_deleted_bytes": freed,
     }
     tmp = Path(job.root, DONE_FILE + ".tmp")
     tmp.write_text(json.dumps(state, indent=2) + "\n")

@@ -180,8 +180,17 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         return hyperparams
 
     def _check_keys(self, algo: type, hyperparams: dict[str, Any]) -> None:
-        """Reject hyperparameters ``algo``'s constructor does not take, naming them."""
-        accepted = set(inspect.signature(algo.__init__).parameters) - {"self", "env"}
+        """Reject hyperparameters ``algo``'s constructor does not take, naming them (a
+        constructor with ``**kwargs`` also takes its base class's)."""
+        accepted: set[str] = set()
+        for cls in algo.__mro__:
+            if "__init__" not in vars(cls):
+                continue
+            params = inspect.signature(cls.__init__).parameters.values()
+            accepted |= {p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+            if not any(p.kind is p.VAR_KEYWORD for p in params):
+                break
+        accepted -= {"self", "env"}
         unknown = sorted(set(hyperparams) - accepted)
         if unknown:
             raise ConfigError(

@@ -20,6 +20,9 @@ back to hyperparameters, as rl_zoo3's ``--trial-id`` needs):
 ``exploration_final_eps``  uniform 0.01 .. 0.2
 ``net_width``              32, 64, 128, 256: ``policy_kwargs.net_arch = [w, w]`` (merged
                            over the config's other ``policy_kwargs``)
+``gamma``                  0.98, 0.99, 0.995
+``n_steps``                1, 3, 5 (n-step returns)
+``reward_scale``           0.001, 0.01, 0.1, 1 (``DDQN``'s factor of the stored rewards)
 =========================  ==========================================================
 
 Every other key comes from the config (``-conf``) as in a normal run.
@@ -94,6 +97,9 @@ TUNED_KEYS = (
     "exploration_fraction",
     "exploration_final_eps",
     "policy_kwargs",
+    "gamma",
+    "n_steps",
+    "reward_scale",
 )
 """Hyperparameters a trial sets (``policy_kwargs``: only its ``net_arch``)."""
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -114,25 +120,71 @@ def convert_ddqn_params(params: dict[str, Any]) -> dict[str, Any]:
     return hyperparams
 
 
+RANGES: dict[str, tuple[float, float, bool]] = {
+    "learning_rate": (1e-5, 3e-3, True),
+    "target_update_interval": (100, 10_000, True),
+    "exploration_fraction": (0.05, 0.5, False),
+    "exploration_final_eps": (0.01, 0.2, False),
+}
+"""The search space's numeric params: (low, high, log scale)."""
+CHOICES: dict[str, list[Any]] = {
+    "batch_size": [32, 64, 128, 256],
+    "buffer_size": [10_000, 50_000, 100_000, 500_000, 1_000_000],
+    "train_freq": [1, 2, 4, 8],
+    "net_width": [32, 64, 128, 256],
+    "gamma": [0.98, 0.99, 0.995],
+    "n_steps": [1, 3, 5],
+    "reward_scale": [0.001, 0.01, 0.1, 1.0],
+}
+"""The search space's categorical params and their choices."""
+
+
 def sample_ddqn_params(
     trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
 ) -> dict[str, Any]:
     """cDDQN's search space (module docstring); also the MoE experts' shared one."""
-    params = {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
-        "batch_size": trial.suggest_categorical("batch_size", [32, 64, 128, 256]),
-        "buffer_size": trial.suggest_categorical(
-            "buffer_size", [10_000, 50_000, 100_000, 500_000, 1_000_000]
-        ),
-        "target_update_interval": trial.suggest_int(
-            "target_update_interval", 100, 10_000, log=True
-        ),
-        "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4, 8]),
-        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 0.5),
-        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.01, 0.2),
-        "net_width": trial.suggest_categorical("net_width", [32, 64, 128, 256]),
-    }
+    params: dict[str, Any] = {}
+    for key, (low, high, log) in RANGES.items():
+        if key == "target_update_interval":
+            params[key] = trial.suggest_int(key, int(low), int(high), log=log)
+        else:
+            params[key] = trial.suggest_float(key, low, high, log=log)
+    for key, choices in CHOICES.items():
+        params[key] = trial.suggest_categorical(key, choices)
     return convert_ddqn_params(params)
+
+
+def config_params(hyperparams: dict[str, Any], n_timesteps: int) -> dict[str, Any]:
+    """The search-space params of a config's own hyperparameters (``DQN``'s defaults for the
+    keys it leaves out), for those the space holds; a trial with them trains as the config
+    does. ``buffer_size`` maps to the smallest choice that is as large as the trial's cap
+    (``min(buffer_size, n_timesteps)``), ``policy_kwargs.net_arch = [w, w]`` to ``net_width``.
+    """
+    import inspect
+
+    from stable_baselines3 import DQN
+
+    defaults = {
+        name: p.default
+        for name, p in inspect.signature(DQN.__init__).parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
+    values = {**defaults, "reward_scale": 1.0, **hyperparams}
+    params: dict[str, Any] = {}
+    for key, (low, high, _) in RANGES.items():
+        value = values.get(key)
+        if isinstance(value, int | float) and not isinstance(value, bool) and low <= value <= high:
+            params[key] = value
+    values["buffer_size"] = next(
+        (c for c in CHOICES["buffer_size"] if c >= min(values["buffer_size"], n_timesteps)), None
+    )
+    arch = (values.get("policy_kwargs") or {}).get("net_arch")
+    if isinstance(arch, list) and len(arch) == 2 and arch[0] == arch[1]:
+        values["net_width"] = arch[0]
+    for key, choices in CHOICES.items():
+        if values.get(key) in choices:
+            params[key] = values[key]
+    return params
 
 
 sample_moe_params = sample_ddqn_params
@@ -357,7 +409,17 @@ class TuningMixin:
         self._storage_url, self._lock_path = self._storage_location()
         with self._study_lock():  # one process at a time creates the schema and the study
             study = self._create_study(self._open_storage(self._storage_url))
+            self._enqueue_config(study)
         return study
+
+    def _enqueue_config(self, study: optuna.Study) -> None:
+        """Queue the config's own hyperparameters (:func:`config_params`) as a trial, once per
+        study (user attr ``source: config``), so that the study holds the untuned baseline
+        and never ends below it."""
+        if any(t.user_attrs.get("source") == "config" for t in study.trials):
+            return
+        params = config_params(self._hyperparams, int(self.n_timesteps))  # type: ignore[attr-defined]
+        study.enqueue_trial(params, user_attrs={"source": "config"})
 
     def _create_study(self, storage: Any) -> optuna.Study:
         name = self.tuning_study_name
