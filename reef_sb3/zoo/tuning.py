@@ -28,8 +28,9 @@ back to hyperparameters, as rl_zoo3's ``--trial-id`` needs):
 Every other key comes from the config (``-conf``) as in a normal run.
 
 **Objective**: the IQM return over the *training* tasks of the multi-task evaluation (the
-evaluator of the config's ``MultiTaskEvalCallback``, else one built from ``env_kwargs.tasks``
-and the matching ``.../test`` set, ``--eval-episodes`` episodes per task), at the last of
+task sets of the config's ``MultiTaskEvalCallback``, else ``env_kwargs.tasks`` and the
+matching ``.../test`` set; ``--eval-episodes`` episodes per task; eval envs built like the
+training env, with its ``env_kwargs`` and wrapper), at the last of
 ``--n-evaluations`` evaluation points (every ``n_timesteps / n_evaluations`` steps; for the MoE
 after each lock-step chunk of that size). Each point is reported to Optuna (step = evaluation
 index 1..n) and the trial is pruned there if the pruner says so (``--pruner median|halving``).
@@ -83,6 +84,8 @@ from rl_zoo3.utils import get_callback_list
 from stable_baselines3.common.callbacks import BaseCallback
 
 from reef_sb3.evaluation import MultiTaskEvalCallback, MultiTaskEvaluator
+from reef_sb3.evaluation.multitask import wrapper_of
+from reef_sb3.wrappers import ContextObservation
 from reef_sb3.zoo.algos import ALGOS
 
 HEARTBEAT_ENV = "REEF_OPTUNA_HEARTBEAT"
@@ -535,23 +538,35 @@ class TuningMixin:
 
     # -- objective ------------------------------------------------------------------------
     def _trial_evaluator(self, callbacks: list[BaseCallback]) -> MultiTaskEvaluator:
-        for callback in callbacks:
-            if isinstance(callback, MultiTaskEvalCallback):
-                callback.evaluator.verbose = 0
-                return callback.evaluator
+        """A trial's evaluator: the task sets of the config's ``MultiTaskEvalCallback`` (else
+        ``env_kwargs.tasks`` and its ``.../test`` set), ``--eval-episodes`` episodes per
+        task, on eval envs built like the training env (its ``env_kwargs`` and wrapper)."""
+        env_id = self.env_name.gym_id  # type: ignore[attr-defined]
         env_kwargs = dict(self.env_kwargs or {})  # type: ignore[attr-defined]
-        if "tasks" not in env_kwargs:
+        given = [c.evaluator for c in callbacks if isinstance(c, MultiTaskEvalCallback)]
+        if given:
+            train, test = given[0].task_sets["train"], given[0].task_sets.get("test")
+        elif "tasks" in env_kwargs:
+            train = env_kwargs["tasks"]
+            test = _test_set_for(train)
+        else:
             raise _config_error(
                 f"-optimize needs a MultiTaskEvalCallback in the config or env_kwargs.tasks "
                 f"for {self.env_name}"  # type: ignore[attr-defined]
             )
-        tasks = env_kwargs.pop("tasks")
+        # the MoE's experts always see ContextObservation (ReefExperimentManager.create_envs)
+        wrap = ContextObservation if self.algo == "moe" else self.env_wrapper  # type: ignore[attr-defined]
+        wrapper, wrapper_kwargs = wrapper_of(env_id, env_kwargs, wrap)
+        for key in ("tasks", "context"):
+            env_kwargs.pop(key, None)
         return MultiTaskEvaluator(
-            self.env_name.gym_id,  # type: ignore[attr-defined]
-            tasks,
-            _test_set_for(tasks),
+            env_id,
+            train,
+            test,
             n_eval_episodes=self.n_eval_episodes,  # type: ignore[attr-defined]
             env_kwargs=env_kwargs,
+            wrapper=wrapper,
+            wrapper_kwargs=wrapper_kwargs,
             method=self.algo,  # type: ignore[attr-defined]
         )
 
