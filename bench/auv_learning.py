@@ -1,0 +1,123 @@
+"""What makes cDDQN learn ``ReefAUV-v0``: the committed config against itself with one change.
+
+Each variant trains ``reef_sb3.DDQN`` on the 20 AUV train tasks for ``--steps`` steps (one
+env, the task drawn per episode, as ``reef-train`` does), starting from
+``zoo_configs/ddqn.yml``'s ``ReefAUV-v0`` entry, and evaluates it on the train tasks
+(``--episodes`` per task) at ``--evals`` points. It prints, per point, the train IQM and mean
+return, the success rate, the share of episodes that left the search area, and the mean
+episode length, then a table of the final points.
+
+Variants (``--variants``, default all):
+
+=============  ==============================================================================
+``config``     the committed config: observation scaling, ``reward_scale`` 0.01, 3-step
+               returns, final epsilon 0.05
+``raw-obs``    ``normalize_observation=False`` (raw SI values, ``t`` up to 250 s)
+``no-rscale``  ``reward_scale=1`` (Q-targets of thousands under the Huber loss)
+``one-step``   ``n_steps=1``
+``eps-0.1``    ``exploration_final_eps=0.1`` (rl-blox's value)
+``rl-blox``    all four changes undone: the config before the AUV learned
+=============  ==============================================================================
+
+    python bench/auv_learning.py                      # all variants, seed 0, 250k steps
+    python bench/auv_learning.py --variants config one-step --seed 1
+
+One seed per variant is a noisy comparison (seed-to-seed spread of the final train IQM is
+about 100); the README quotes what it measured and says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import yaml
+
+import reef_sb3  # noqa: F401  (registers the envs)
+from reef_sb3 import DDQN, ContextObservation
+from reef_sb3.evaluation import MultiTaskEvaluator
+from reef_sb3.experiments.specs import CONFIG_DIR
+
+KEYS = (
+    "learning_rate", "learning_starts", "batch_size", "gamma", "train_freq",
+    "target_update_interval", "exploration_fraction", "exploration_final_eps", "n_steps",
+    "reward_scale",
+)  # fmt: skip
+VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "config": ({}, {}),
+    "raw-obs": ({"normalize_observation": False}, {}),
+    "no-rscale": ({}, {"reward_scale": 1.0}),
+    "one-step": ({}, {"n_steps": 1}),
+    "eps-0.1": ({}, {"exploration_final_eps": 0.1}),
+    "rl-blox": (
+        {"normalize_observation": False},
+        {"reward_scale": 1.0, "n_steps": 1, "exploration_final_eps": 0.1},
+    ),
+}
+"""Variant name -> (env_kwargs changes, hyperparameter changes) over the config."""
+
+
+def committed_config() -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """(env_kwargs without tasks, hyperparameters, policy_kwargs) of the ReefAUV-v0 entry."""
+    config = yaml.safe_load((CONFIG_DIR / "ddqn.yml").read_text())["ReefAUV-v0"]
+    env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k != "tasks"}
+    policy_kwargs = eval(config["policy_kwargs"], {"dict": dict})  # "dict(net_arch=[...])"
+    return env_kwargs, {key: config[key] for key in KEYS}, policy_kwargs
+
+
+def run(name: str, steps: int, evals: int, episodes: int, seed: int) -> tuple:
+    env_changes, hyper_changes = VARIANTS[name]
+    env_kwargs, hyperparams, policy_kwargs = committed_config()
+    env_kwargs.update(env_changes)
+    hyperparams.update(hyper_changes)
+    env = ContextObservation(gym.make("ReefAUV-v0", tasks="reef_auv/train", **env_kwargs))
+    model = DDQN("MlpPolicy", env, buffer_size=steps, policy_kwargs=policy_kwargs, seed=seed,
+                 **hyperparams)  # fmt: skip
+    evaluator = MultiTaskEvaluator("ReefAUV-v0", "reef_auv/train", n_eval_episodes=episodes,
+                                   env_kwargs=env_kwargs, seed=1)  # fmt: skip
+    started, row = time.perf_counter(), ()
+    for k in range(evals):
+        model.learn(steps // evals, reset_num_timesteps=k == 0)
+        out = evaluator.evaluate(model, model.num_timesteps)
+        returns = out["returns"]
+        row = (
+            model.num_timesteps,
+            out["train"]["iqm_return"],
+            float(returns.mean()),
+            float(out["successes"].mean()),
+            float((returns < -500).mean()),  # only leaving the area costs -1000
+            float(out["lengths"].mean()),
+        )
+        print(f"{name:10} step {row[0]:>7}: IQM {row[1]:8.1f}  mean {row[2]:8.1f}  success "
+              f"{row[3]:5.0%}  left {row[4]:5.0%}  length {row[5]:5.0f}  "
+              f"({time.perf_counter() - started:.0f} s)", flush=True)  # fmt: skip
+    evaluator.close()
+    env.close()
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--steps", type=int, default=250_000)
+    parser.add_argument("--evals", type=int, default=5)
+    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    np.set_printoptions(precision=1)
+    rows = {v: run(v, args.steps, args.evals, args.episodes, args.seed) for v in args.variants}
+    print(f"\nfinal point, seed {args.seed}, {args.episodes} episodes per train task")
+    print("| variant | train IQM | mean return | success | left the area | mean length |")
+    print("|---|---|---|---|---|---|")
+    for name, row in rows.items():
+        print(f"| {name} | {row[1]:.1f} | {row[2]:.1f} | {row[3]:.0%} | {row[4]:.0%} | "
+              f"{row[5]:.0f} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
