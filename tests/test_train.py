@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -95,11 +96,13 @@ def test_reef_train_creates_the_run_folder_tensorboard_and_a_loadable_model(tmp_
     if algo == "ddqn":
         model = DDQN.load(run / f"{ENV}.zip")
         assert model.num_timesteps == 300 and "train/loss" in tags
+        assert model.buffer_size == 300  # the config's 5000 capped at the budget
         assert (run / "best_model.zip").is_file() and list(run.glob("rl_model_*_steps.zip"))
         assert results.timesteps.tolist() == [0, 150, 300]
     else:
         moe = MixtureOfExperts.load(run / f"{ENV}.zip")
         assert moe.n_experts == 4 and moe.steps_per_policy == 320
+        assert {expert.buffer_size for expert in moe.experts} == {320}  # capped per expert
         assert all(isinstance(expert, DDQN) for expert in moe.experts)
         assert results.timesteps.tolist() == [0, 160, 320]  # the untrained mixture first
         assert (run / "best_model.zip").is_file() and list(run.glob("rl_model_*_steps.zip"))
@@ -147,11 +150,55 @@ def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
     assert model.replay_buffer.size() == 4000 - 1
     appended = {"results.npz", "0.monitor.csv", "best_model.zip"}
     for path, content in before.items():
-        if path.name not in appended:
+        if path.name == f"rl_model_replay_buffer_{steps}_steps.pkl":
+            assert not path.exists()  # superseded by the final buffer, deleted
+        elif path.name == "interrupted.json":
+            assert not path.exists()  # the run has finished
+        elif path.suffix == ".json" and path.name.startswith("rl_model_"):
+            # a checkpoint's manifest: only its superseded buffer is marked deleted
+            old, new = json.loads(content), json.loads(path.read_text())
+            assert new["num_timesteps"] == old["num_timesteps"]
+            assert set(new["files"]) == set(old["files"]) and None in new["files"].values()
+        elif path.name not in appended:
             assert path.read_bytes() == content, f"{path} was overwritten"
     assert (run / "0.monitor.csv").read_bytes().startswith(before[run / "0.monitor.csv"])
     rows_after = load_results(run / "results.npz").timesteps.tolist()
     assert rows_after[: len(rows_before)] == rows_before and rows_after[-1] == 4000
+    # a finished run is not trained again
+    again = reef_train(tmp_path, "--resume", str(run))
+    assert again.returncode == 0 and "has finished" in again.stdout
+    assert DDQN.load(run / f"{ENV}.zip").num_timesteps == 4000
+
+
+def test_checkpoints_are_complete_or_skipped_and_old_buffers_go(tmp_path, capsys):
+    import gymnasium as gym
+
+    from reef_sb3.zoo.experiment import ReplayCheckpointCallback, latest_checkpoint
+
+    model = DDQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=50, buffer_size=1000)
+    callback = ReplayCheckpointCallback(100, str(tmp_path))
+    model.learn(300, callback=callback)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == [
+        "rl_model_100_steps.json", "rl_model_100_steps.zip", "rl_model_200_steps.json",
+        "rl_model_200_steps.zip", "rl_model_300_steps.json", "rl_model_300_steps.zip",
+        "rl_model_replay_buffer_300_steps.pkl",
+    ]  # fmt: skip  (no .tmp left; only the newest buffer)
+    manifest = json.loads((tmp_path / "rl_model_300_steps.json").read_text())
+    buffer = tmp_path / "rl_model_replay_buffer_300_steps.pkl"
+    assert manifest["files"] == {buffer.name: buffer.stat().st_size}
+    assert json.loads((tmp_path / "rl_model_200_steps.json").read_text())["files"] == {
+        "rl_model_replay_buffer_200_steps.pkl": None  # superseded
+    }
+    assert latest_checkpoint(tmp_path) == (str(tmp_path / "rl_model_300_steps.zip"), 300)
+    # a buffer cut short (a crash of an older writer, a full disk): skipped, with a message
+    with open(buffer, "r+b") as f:
+        f.truncate(buffer.stat().st_size // 2)
+    assert latest_checkpoint(tmp_path) == (str(tmp_path / "rl_model_200_steps.zip"), 200)
+    assert "rl_model_replay_buffer_300_steps.pkl is truncated or damaged" in capsys.readouterr().out
+    buffer.unlink()
+    assert latest_checkpoint(tmp_path)[1] == 200
+    assert "rl_model_replay_buffer_300_steps.pkl is missing" in capsys.readouterr().out
 
 
 def test_an_interrupted_mixture_of_experts_resumes_from_its_checkpoint(tmp_path):
@@ -185,11 +232,11 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_checkpoint(tmp_path)
     assert moe.experts[0]._n_updates == (640 - 100) // 4 - 1
     assert load_results(run / "results.npz").timesteps.tolist() == [0, 160, 320, 480, 640]
     assert (run / f"rl_model_{steps}_steps.zip").is_file()  # the checkpoint is kept
-    # The resumed process drops the buffers it wrote (the final model supersedes them) and
-    # leaves those from before the resume.
-    assert [p.name for p in run.glob("rl_model_replay_buffer_*")] == [
-        f"rl_model_replay_buffer_{steps}_steps.pkl"
-    ]
+    # The final mixture supersedes every buffer, those from before the resume too: none is
+    # left, and the checkpoints' manifests say so.
+    assert not list(run.glob("rl_model_replay_buffer_*"))
+    manifest = json.loads((run / f"rl_model_{steps}_steps.json").read_text())
+    assert manifest["files"] == {f"rl_model_replay_buffer_{steps}_steps.pkl": None}
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,9 @@
 """rl_zoo3's ``ExperimentManager`` with what reef-sb3 runs need on top.
 
 * periodic checkpoints always (10 per run unless ``--save-freq`` says otherwise), with the
-  replay buffer; only the newest replay buffer is kept on disk;
+  replay buffer, written so that a crash never leaves a broken newest checkpoint (see
+  :class:`ReplayCheckpointCallback`); only the newest replay buffer is kept on disk;
+* the replay buffer is capped at the run's budget (a larger one never fills);
 * SIGINT and SIGTERM stop training at the next step and save a checkpoint
   (``rl_model_<steps>_steps.zip`` and its replay buffer) and ``interrupted.json``; a resumed run
   continues in the same folder, to the same total timesteps, and overwrites nothing;
@@ -70,10 +72,36 @@ class StopOnSignal(BaseCallback):
         return False
 
 
+def _write_atomically(path: str, write: Any) -> None:
+    """``write(tmp)`` to ``path + ".tmp"``, then rename it to ``path``: a crash or a full disk
+    leaves either the old file or the new one, never a truncated one (a stray ``.tmp`` at
+    most)."""
+    tmp = path + ".tmp"
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def checkpoint_manifest(zip_path: str) -> str:
+    """The manifest beside checkpoint ``rl_model_<k>_steps.zip``: ``rl_model_<k>_steps.json``."""
+    return zip_path[: -len(".zip")] + ".json"
+
+
 class ReplayCheckpointCallback(CheckpointCallback):
-    """SB3's ``CheckpointCallback`` with the replay buffer. Each buffer file is as large as
-    the buffer, so of the buffers this callback writes only the newest is kept (model
-    checkpoints are all kept, and so are files from before a resume)."""
+    """SB3's ``CheckpointCallback`` with the replay buffer, safe against crashes.
+
+    A checkpoint ``rl_model_<k>_steps`` is written in this order, each file under a temporary
+    name and then renamed: the replay buffer, the VecNormalize statistics, a manifest
+    ``rl_model_<k>_steps.json`` (each file's name and size), and the model zip last. A
+    checkpoint whose zip exists is therefore complete unless a file was damaged afterwards,
+    which :func:`latest_checkpoint` detects from the manifest's sizes. Only then are the
+    older replay buffers deleted (each file is as large as the buffer): the previous
+    checkpoints keep their models, and their manifests record the buffer as superseded. In a
+    resumed run the buffers from before the resume count as older ones.
+    """
 
     def __init__(self, save_freq: int, save_path: str) -> None:
         super().__init__(
@@ -84,22 +112,30 @@ class ReplayCheckpointCallback(CheckpointCallback):
             save_vecnormalize=True,
             verbose=1,
         )
-        self._buffers: list[str] = []
+        self._buffers = sorted(glob.glob(os.path.join(save_path, "rl_model_replay_buffer_*.pkl")))
 
     def save_now(self) -> str:
-        """Save model, replay buffer and VecNormalize now; return the model path."""
+        """Save replay buffer, VecNormalize, manifest and model now; return the model path."""
         path = self._checkpoint_path(extension="zip")
-        self.model.save(path)
+        files: dict[str, int | None] = {}
+        buffer = None
         if getattr(self.model, "replay_buffer", None) is not None:
             buffer = self._checkpoint_path("replay_buffer_", "pkl")
-            self.model.save_replay_buffer(buffer)
-            for old in self._buffers:
-                if old != buffer and os.path.exists(old):
-                    os.remove(old)
-            self._buffers = [buffer]
+            _write_atomically(buffer, self.model.save_replay_buffer)
+            files[os.path.basename(buffer)] = os.path.getsize(buffer)
         vec_normalize = self.model.get_vec_normalize_env()
         if vec_normalize is not None:
-            vec_normalize.save(self._checkpoint_path("vecnormalize_", "pkl"))
+            stats = self._checkpoint_path("vecnormalize_", "pkl")
+            _write_atomically(stats, vec_normalize.save)
+            files[os.path.basename(stats)] = os.path.getsize(stats)
+        manifest = {"num_timesteps": int(self.model.num_timesteps), "files": files}
+        _write_atomically(
+            checkpoint_manifest(path),
+            lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=2) + "\n"),
+        )
+        _write_atomically(path, self.model.save)
+        if buffer is not None:
+            self.drop_buffers(keep=buffer)
         if self.verbose >= 1:
             print(f"Saving checkpoint to {path}")
         return path
@@ -109,12 +145,31 @@ class ReplayCheckpointCallback(CheckpointCallback):
             self.save_now()
         return True
 
-    def drop_buffers(self) -> None:
-        """Delete the replay buffers this callback wrote (once a newer one is saved)."""
+    def drop_buffers(self, keep: str | None = None) -> None:
+        """Delete the replay buffers this callback knows of but ``keep`` (the newest, once its
+        checkpoint is complete), and mark them superseded in their checkpoints' manifests."""
         for old in self._buffers:
+            if old == keep:
+                continue
             if os.path.exists(old):
                 os.remove(old)
-        self._buffers = []
+            match = re.search(r"rl_model_replay_buffer_(\d+)_steps\.pkl$", old)
+            manifest = (
+                os.path.join(self.save_path, f"rl_model_{match.group(1)}_steps.json")
+                if match
+                else ""
+            )
+            if os.path.exists(manifest):
+                state = json.loads(Path(manifest).read_text())
+                if os.path.basename(old) in state["files"]:
+                    state["files"][os.path.basename(old)] = None  # superseded, deleted
+                    _write_atomically(
+                        manifest,
+                        lambda tmp, state=state: Path(tmp).write_text(
+                            json.dumps(state, indent=2) + "\n"
+                        ),
+                    )
+        self._buffers = [keep] if keep else []
 
 
 class ReefExperimentManager(TuningMixin, ExperimentManager):
@@ -144,6 +199,12 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 )
         processed = super()._preprocess_hyperparams(hyperparams)
         self._check_keys(ALGOS[self.algo], processed[0])
+        buffer_size = processed[0].get("buffer_size")
+        fresh = self.resume_dir is None and not self.trained_agent
+        if fresh and isinstance(buffer_size, int) and 0 < self.n_timesteps < buffer_size:
+            # A buffer larger than the budget never fills: same training, less memory and disk
+            # (for the MoE both count per expert).
+            processed[0]["buffer_size"] = int(self.n_timesteps)
         if self.algo == "moe":
             if "tasks" not in self.env_kwargs:
                 raise ConfigError(
@@ -299,6 +360,9 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                 self.save_replay_buffer = keep_buffer
             if keep_buffer and self.checkpoint is not None:
                 self.checkpoint.drop_buffers()  # replay_buffer.pkl (or the mixture) supersedes
+            interrupted = Path(self.save_path, INTERRUPTED_FILE)
+            if interrupted.exists():  # a resumed run that has now finished
+                interrupted.unlink()
         else:
             assert self.checkpoint is not None
             self.checkpoint.model = model
@@ -319,10 +383,35 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         return self.stop_on_signal.signal_received
 
 
-def latest_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[str, int]:
-    """The newest ``rl_model_<steps>_steps.zip`` in ``run_dir`` and its step count.
+def checkpoint_problem(zip_path: str) -> str | None:
+    """Why checkpoint ``zip_path`` cannot be resumed from, or None if it can: a file its
+    manifest lists is missing or of another size (truncated: a crash or a full disk while an
+    older version wrote it, or damage since). A checkpoint without a manifest (written before
+    manifests) is taken as it is; a replay buffer marked superseded is not needed."""
+    manifest = checkpoint_manifest(zip_path)
+    if not os.path.exists(manifest):
+        return None
+    try:
+        files = json.loads(Path(manifest).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        return f"unreadable manifest {manifest} ({error})"
+    for name, size in files.items():
+        path = os.path.join(os.path.dirname(zip_path), name)
+        if size is None:
+            continue
+        if not os.path.exists(path):
+            return f"{name} is missing"
+        if os.path.getsize(path) != size:
+            return f"{name} is truncated or damaged ({os.path.getsize(path)} of {size} bytes)"
+    return None
 
-    :raises ConfigError: there is none.
+
+def latest_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[str, int]:
+    """The newest complete ``rl_model_<steps>_steps.zip`` in ``run_dir`` and its step count;
+    newer checkpoints with a missing or damaged file (:func:`checkpoint_problem`) are skipped
+    with a message.
+
+    :raises ConfigError: there is no complete checkpoint.
     """
     found = []
     for path in glob.glob(os.path.join(run_dir, "rl_model_*_steps.zip")):
@@ -331,5 +420,9 @@ def latest_checkpoint(run_dir: str | os.PathLike[str]) -> tuple[str, int]:
             found.append((int(match.group(1)), path))
     if not found:
         raise ConfigError(f"no checkpoint rl_model_<steps>_steps.zip in {run_dir} to resume from")
-    steps, path = max(found)
-    return path, steps
+    for steps, path in sorted(found, reverse=True):
+        problem = checkpoint_problem(path)
+        if problem is None:
+            return path, steps
+        print(f"Skipping checkpoint {path}: {problem}")
+    raise ConfigError(f"no complete checkpoint in {run_dir} to resume from (see above)")

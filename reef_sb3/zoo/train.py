@@ -2,8 +2,9 @@
 
 Takes every flag of ``python -m rl_zoo3.train`` (see ``reef-train --help``) and adds:
 
-* ``--resume RUN_DIR``: continue an interrupted run in its folder from its newest checkpoint
-  (model and replay buffer), with the run's saved arguments, to the same total timesteps.
+* ``--resume RUN_DIR``: continue an interrupted run in its folder from its newest complete
+  checkpoint (model and replay buffer; a damaged newer one is skipped), with the run's saved
+  arguments, to the same total timesteps. A finished run is not trained again (exit 0).
 
 Defaults that differ from rl_zoo3's (each can be given explicitly): ``--gym-packages
 reef_sb3``; ``-conf zoo_configs/<algo>.yml`` when that file exists; ``--num-threads 1`` (small
@@ -28,6 +29,23 @@ from reef_sb3.zoo.experiment import ConfigError, ReefExperimentManager, latest_c
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "zoo_configs"
 """The repository's ``zoo_configs/`` (rl_zoo3 YAML per algorithm, keyed by env id)."""
+
+
+class RunFinished(Exception):
+    """``--resume`` of a run that has finished: said, and nothing is trained (exit 0)."""
+
+
+def _absolute_conf(argv: list[str]) -> list[str]:
+    """``argv`` with the ``-conf``/``--conf-file`` path made absolute, so that the run's
+    ``args.yml`` names the file wherever ``--resume`` is called from."""
+    argv = list(argv)
+    for i, a in enumerate(argv):
+        if a in ("-conf", "--conf-file") and i + 1 < len(argv):
+            argv[i + 1] = os.path.abspath(argv[i + 1])
+        elif a.startswith(("-conf=", "--conf-file=")):
+            flag, value = a.split("=", 1)
+            argv[i] = f"{flag}={os.path.abspath(value)}"
+    return argv
 
 
 def _has(argv: list[str], *flags: str) -> bool:
@@ -77,6 +95,9 @@ def resume_argv(run_dir: str, extra: list[str]) -> list[str]:
     if not found:
         raise ConfigError(f"{run_dir} is not a reef-train run folder (no */args.yml in it)")
     args = load_run_yaml(found[0])
+    final = os.path.join(run_dir, f"{args['env']}.zip")
+    if os.path.exists(final):
+        raise RunFinished(f"{run_dir} has finished (final model {final}): nothing to resume")
     config = load_run_yaml(os.path.join(os.path.dirname(found[0]), "config.yml"))
     total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
     checkpoint, done = latest_checkpoint(run_dir)
@@ -125,13 +146,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if ours.resume:
             rest = resume_argv(ours.resume, rest)
-        sys.argv = ["reef-train", *with_defaults(rest)]
+        sys.argv = ["reef-train", *with_defaults(_absolute_conf(rest))]
         original = rl_zoo3.train.ExperimentManager
         rl_zoo3.train.ExperimentManager = make_manager  # type: ignore[misc,assignment]
         try:
             rl_zoo3.train.train()
         finally:
             rl_zoo3.train.ExperimentManager = original  # type: ignore[misc]
+    except RunFinished as done:
+        print(f"reef-train: {done}")
+        return 0
     except (ConfigError, ValueError, FileExistsError) as error:
         print(f"reef-train: error: {error}", file=sys.stderr)
         return 2
