@@ -64,6 +64,7 @@ def write_config(tmp_path: Path, algo: str, n_timesteps: int = 300) -> Path:
         "policy_kwargs": "dict(net_arch=[32])",
         "env_kwargs": {"tasks": "reef_grid/train"},
         "learning_starts": 50,
+        "learning_rate": 5e-4,
         "buffer_size": 5000,
         "n_timesteps": n_timesteps,
         "callback": [{"reef_sb3.MultiTaskEvalCallback": callback}],
@@ -142,7 +143,8 @@ def test_a_study_stores_train_and_test_iqm_and_writes_a_trainable_best_config(
     # the first trial is the config's own hyperparameters (DQN's defaults where it is silent)
     first = study.trials[0]
     assert first.user_attrs["source"] == "config"
-    assert first.params["learning_rate"] == 1e-4 and first.params["batch_size"] == 32
+    assert first.params["learning_rate"] == 5e-4  # rl_zoo3's constant schedule, read back
+    assert first.params["batch_size"] == 32
     assert first.params["n_steps"] == 1 and first.params["reward_scale"] == 1.0
     assert [t.user_attrs.get("source") for t in study.trials[1:]] == [None] * (n_trials - 1)
     report = tmp_path / "logs" / algo / f"{algo}_{ENV}"
@@ -258,6 +260,8 @@ def test_config_params_map_a_config_onto_the_search_space():
     assert params["batch_size"] == 32 and params["gamma"] == 0.99  # DQN's defaults
     assert "exploration_final_eps" not in params  # outside the space: left to the sampler
     assert config_params({"buffer_size": 20_000}, 10**6)["buffer_size"] == 50_000
+    assert config_params({"learning_rate": lambda progress: 1e-3}, 100)["learning_rate"] == 1e-3
+    assert "learning_rate" not in config_params({"learning_rate": lambda p: p * 1e-3}, 100)
 
 
 def test_best_config_merges_tuned_keys_over_the_config():

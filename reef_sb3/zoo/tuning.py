@@ -173,6 +173,9 @@ def config_params(hyperparams: dict[str, Any], n_timesteps: int) -> dict[str, An
         if p.default is not inspect.Parameter.empty
     }
     values = {**defaults, "reward_scale": 1.0, **hyperparams}
+    rate = values.get("learning_rate")
+    if callable(rate):  # rl_zoo3 makes a number a constant schedule; a varying one has no value
+        values["learning_rate"] = rate(1.0) if rate(1.0) == rate(0.0) else None
     params: dict[str, Any] = {}
     for key, (low, high, _) in RANGES.items():
         value = values.get(key)
