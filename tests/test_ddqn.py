@@ -134,3 +134,21 @@ def test_reward_scale_and_vec_normalize_do_not_mix():
     with pytest.raises(ValueError, match="cannot be used with a VecNormalize env"):
         DDQN("MlpPolicy", env, reward_scale=0.1)
     DDQN("MlpPolicy", env)  # the default scale is fine
+
+
+def test_a_saved_n_step_model_loads_without_sb3s_custom_buffer_warning(tmp_path):
+    import warnings
+
+    import gymnasium as gym
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    model = DDQN("MlpPolicy", "CartPole-v1", n_steps=3, learning_starts=10, buffer_size=200)
+    model.learn(50)
+    model.save(tmp_path / "nstep")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*n_steps.*")
+        loaded = DDQN.load(tmp_path / "nstep", env=gym.make("CartPole-v1"))
+    assert loaded.n_steps == 3 and loaded.replay_buffer_class is NStepReplayBuffer
+    assert loaded.replay_buffer_kwargs["n_steps"] == 3 and isinstance(
+        loaded.replay_buffer, NStepReplayBuffer
+    )

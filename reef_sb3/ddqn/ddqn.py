@@ -20,7 +20,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
-from stable_baselines3.common.buffers import ReplayBuffer, ReplayBufferSamples
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer, ReplayBufferSamples
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.dqn import policies as dqn_policies
@@ -123,6 +123,19 @@ class DDQN(DQN):
                 "it stores the unnormalised reward; scale with its norm_reward instead"
             )
         self.policy_class = _LEAN_POLICIES.get(self.policy_class, self.policy_class)
+        kwargs = self.replay_buffer_kwargs
+        if (
+            self.n_steps > 1
+            and self.replay_buffer_class is NStepReplayBuffer
+            and kwargs.get("n_steps") == self.n_steps
+            and kwargs.get("gamma") == self.gamma
+        ):
+            # The n-step buffer SB3 chose itself when the model was built (a loaded model):
+            # let SB3 choose it again, rather than warn that a custom buffer ignores n_steps.
+            self.replay_buffer_class = None
+            self.replay_buffer_kwargs = {
+                k: v for k, v in kwargs.items() if k not in ("n_steps", "gamma")
+            }
         super()._setup_model()
         self._lean_parts: _LeanParts | None = None
         self._sampler_cache: tuple | None = None  # (buffer, batch_size, sampler or None)
