@@ -135,6 +135,12 @@ def test_seed_and_budget_flags():
     # paper budgets: about five checkpoints per run, on evaluation points
     assert {job.save_freq for job in make_plan("auv").jobs()} == {50_000}
     assert {job.save_freq for job in make_plan("minigrid-fixed").jobs()} == {200_000}
+    from reef_sb3.experiments.runner import ExperimentError
+
+    for kwargs, flag in (({"steps": 0}, "--steps"), ({"eval_freq": 0}, "--eval-freq"),
+                         ({"episodes": 0}, "--episodes"), ({"steps": -5}, "--steps")):  # fmt: skip
+        with pytest.raises(ExperimentError, match=f"{flag} must be positive, got"):
+            make_plan("auv", "quick", **kwargs)  # a zero is an error, not the preset's value
     paper = make_plan("minigrid-random")
     assert paper.budget.steps == 5_000_000 and len(paper.seeds) == 10
     callback = paper.configs["cddqn"]["callback"][0]["reef_sb3.MultiTaskEvalCallback"]

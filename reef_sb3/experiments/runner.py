@@ -179,13 +179,18 @@ def make_plan(
         seed_list = sorted({int(s) for s in seeds})
     if not seed_list:
         raise ExperimentError("no seeds to run")
-    steps = int(steps or base.steps)
+    steps = int(base.steps if steps is None else steps)
     budget = Budget(
-        steps, len(seed_list), int(eval_freq or min(base.eval_freq, steps)),
-        int(episodes or base.episodes),
+        steps, len(seed_list),
+        int(min(base.eval_freq, steps) if eval_freq is None else eval_freq),
+        int(base.episodes if episodes is None else episodes),
     )  # fmt: skip
-    if min(budget.steps, budget.eval_freq, budget.episodes) <= 0:
-        raise ExperimentError("--steps, --eval-freq and --episodes must be positive")
+    for flag, value in (
+        ("--steps", budget.steps), ("--eval-freq", budget.eval_freq),
+        ("--episodes", budget.episodes),
+    ):  # fmt: skip
+        if value <= 0:
+            raise ExperimentError(f"{flag} must be positive, got {value}")
     method_list = list(methods or METHODS)
     unknown = sorted(set(method_list) - set(METHODS))
     if unknown:
