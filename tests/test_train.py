@@ -252,6 +252,11 @@ def test_an_interrupted_mixture_of_experts_resumes_from_its_checkpoint(tmp_path)
             ["--algo", "ddqn", "--env", ENV, "-params", "learning_rat:0.1"],
             "unknown hyperparameter(s) ['learning_rat']",
         ),
+        (  # rl_zoo3 would silently train the config's budget
+            ["--algo", "ddqn", "--env", ENV, "-n", "-5"],
+            "-n/--n-timesteps must be a positive number of steps, got -5",
+        ),
+        (["--algo", "ddqn", "--env", ENV, "-n", "0"], "must be a positive number of steps, got 0"),
         (  # DDQN's own keyword (its base DQN's are accepted too) is checked by DDQN
             ["--algo", "ddqn", "--env", ENV, "-params", "reward_scale:-1"],
             "reward_scale must be a finite number > 0, got -1",

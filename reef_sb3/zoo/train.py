@@ -144,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     import rl_zoo3.train
 
     try:
+        steps = _value(rest, "-n", "--n-timesteps")
+        if steps is not None and not (steps.lstrip("+").isdigit() and int(steps) > 0):
+            raise ConfigError(f"-n/--n-timesteps must be a positive number of steps, got {steps}")
         if ours.resume:
             rest = resume_argv(ours.resume, rest)
         sys.argv = ["reef-train", *with_defaults(_absolute_conf(rest))]
