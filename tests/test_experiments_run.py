@@ -178,3 +178,18 @@ def test_marking_a_run_done_deletes_its_replay_buffers_only(tmp_path):
     state = _mark_done(job, run, time.time(), "test")
     assert state["replay_buffers_deleted_bytes"] == 2000
     assert sorted(p.name for p in run.iterdir()) == [f"{ENV}.zip"]
+
+
+def test_a_run_locked_by_another_process_is_left_to_it(tmp_path):
+    import fcntl
+
+    from reef_sb3.experiments.runner import Job, run_job
+
+    job = Job("cddqn", 0, ENV, "c.yml", str(tmp_path / "runs" / "cddqn" / "seed_0"),
+              str(tmp_path), 100, 50)  # fmt: skip
+    lock_path = tmp_path / "runs" / "cddqn" / ".seed_0.lock"
+    lock_path.parent.mkdir(parents=True)
+    with open(lock_path, "a") as held:  # as the worker of another reef-experiment holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert run_job(job)["status"] == "busy"
+    assert not Path(job.root).exists()  # nothing was started, moved or resumed

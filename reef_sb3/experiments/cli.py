@@ -94,8 +94,10 @@ def run_command(args: argparse.Namespace) -> int:
         return 2
     states = outcome["results"]
     counts = {s: sum(r["status"] == s for r in states)
-              for s in ("skipped", "done", "interrupted", "failed")}  # fmt: skip
+              for s in ("skipped", "done", "interrupted", "busy", "failed")}  # fmt: skip
     print(", ".join(f"{n} {s}" for s, n in counts.items() if n) + f" -> {plan.out}/runs")
+    if counts["busy"]:
+        print(f"{counts['busy']} run(s) taken by another process: left to it", file=sys.stderr)
     if outcome["stopped"] or counts["interrupted"]:
         print("stopped: re-run the same command to continue", file=sys.stderr)
         return 128 + signal.SIGTERM

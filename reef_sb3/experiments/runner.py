@@ -292,13 +292,31 @@ _STOP: list[int] = []
 
 def run_job(job: Job) -> dict[str, Any]:
     """Run (or skip, resume, restart) one run of the grid in this process; return its state:
-    ``status`` is ``skipped``, ``done``, ``interrupted`` (exit 130/143) or ``failed``."""
+    ``status`` is ``skipped``, ``done``, ``interrupted`` (exit 130/143), ``busy`` (another
+    process is running it: two commands on one experiment folder never run the same run) or
+    ``failed``. The run is locked (``fcntl.flock`` on ``runs/<method>/.seed_<s>.lock``) while
+    this process has it."""
+    import fcntl
+
+    base = {"method": job.method, "seed": job.seed}
+    if is_done(job):
+        return {**base, "status": "skipped"}
+    lock_path = Path(job.out, "runs", job.method, f".seed_{job.seed}.lock")
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return {**base, "status": "busy"}
+        return _run_locked(job, base)
+
+
+def _run_locked(job: Job, base: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
     started = time.time()
-    base = {"method": job.method, "seed": job.seed}
-    if is_done(job):
+    if is_done(job):  # finished by another process while this one waited for it
         return {**base, "status": "skipped"}
     if _STOP:
         return {**base, "status": "interrupted"}
