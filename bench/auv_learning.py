@@ -22,8 +22,9 @@ Variants (``--variants``, default all):
     python bench/auv_learning.py                      # all variants, seed 0, 250k steps
     python bench/auv_learning.py --variants config one-step --seed 1
 
-One seed per variant is a noisy comparison (seed-to-seed spread of the final train IQM is
-about 100); the README quotes what it measured and says so.
+One seed per variant is a noisy comparison: over the five paper-budget seeds of
+``docs/results/auv`` cDDQN's final train IQM per seed spans about 150 (−135 to +13 with 25
+episodes per task in the runs' own logs); give ``--seed`` several values before concluding.
 """
 
 from __future__ import annotations
