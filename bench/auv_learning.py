@@ -17,6 +17,8 @@ Variants (``--variants``, default all):
 ``one-step``   ``n_steps=1``
 ``eps-0.1``    ``exploration_final_eps=0.1`` (rl-blox's value)
 ``rl-blox``    all four changes undone: the config before the AUV learned
+``lr-decay``   candidates for a steadier final policy: the learning rate decays linearly
+``polyak``     to 0 over the run; or Polyak target updates (``tau`` 0.005 every step)
 =============  ==============================================================================
 
     python bench/auv_learning.py                      # all variants, seed 0, 250k steps
@@ -37,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 
 import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3 import DDQN, ContextObservation
@@ -58,6 +61,8 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
         {"normalize_observation": False},
         {"reward_scale": 1.0, "n_steps": 1, "exploration_final_eps": 0.1},
     ),
+    "lr-decay": ({}, {"learning_rate": "decay"}),
+    "polyak": ({}, {"tau": 0.005, "target_update_interval": 1}),
 }
 """Variant name -> (env_kwargs changes, hyperparameter changes) over the config."""
 
@@ -70,35 +75,54 @@ def committed_config() -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     return env_kwargs, {key: config[key] for key in KEYS}, policy_kwargs
 
 
+class _Evaluate(BaseCallback):
+    """Evaluate on the train tasks every ``interval`` steps and print a row (one ``learn``
+    call for the whole run, as ``reef-train`` does: the exploration and learning-rate
+    schedules see the whole budget)."""
+
+    def __init__(self, name: str, evaluator: MultiTaskEvaluator, interval: int) -> None:
+        super().__init__()
+        self.name, self.evaluator, self.interval = name, evaluator, interval
+        self.started = time.perf_counter()
+        self.row: tuple = ()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.interval == 0:
+            out = self.evaluator.evaluate(self.model, self.num_timesteps)
+            returns = out["returns"]
+            self.row = (
+                self.num_timesteps,
+                out["train"]["iqm_return"],
+                float(returns.mean()),
+                float(out["successes"].mean()),
+                float((returns < -500).mean()),  # only leaving the area costs -1000
+                float(out["lengths"].mean()),
+            )
+            row = self.row
+            print(f"{self.name:10} step {row[0]:>7}: IQM {row[1]:8.1f}  mean {row[2]:8.1f}  "
+                  f"success {row[3]:5.0%}  left {row[4]:5.0%}  length {row[5]:5.0f}  "
+                  f"({time.perf_counter() - self.started:.0f} s)", flush=True)  # fmt: skip
+        return True
+
+
 def run(name: str, steps: int, evals: int, episodes: int, seed: int) -> tuple:
     env_changes, hyper_changes = VARIANTS[name]
     env_kwargs, hyperparams, policy_kwargs = committed_config()
     env_kwargs.update(env_changes)
     hyperparams.update(hyper_changes)
+    if hyperparams["learning_rate"] == "decay":  # SB3 schedule: progress_remaining 1 -> 0
+        rate = committed_config()[1]["learning_rate"]
+        hyperparams["learning_rate"] = lambda progress: rate * progress
     env = ContextObservation(gym.make("ReefAUV-v0", tasks="reef_auv/train", **env_kwargs))
     model = DDQN("MlpPolicy", env, buffer_size=steps, policy_kwargs=policy_kwargs, seed=seed,
                  **hyperparams)  # fmt: skip
     evaluator = MultiTaskEvaluator("ReefAUV-v0", "reef_auv/train", n_eval_episodes=episodes,
                                    env_kwargs=env_kwargs, seed=1)  # fmt: skip
-    started, row = time.perf_counter(), ()
-    for k in range(evals):
-        model.learn(steps // evals, reset_num_timesteps=k == 0)
-        out = evaluator.evaluate(model, model.num_timesteps)
-        returns = out["returns"]
-        row = (
-            model.num_timesteps,
-            out["train"]["iqm_return"],
-            float(returns.mean()),
-            float(out["successes"].mean()),
-            float((returns < -500).mean()),  # only leaving the area costs -1000
-            float(out["lengths"].mean()),
-        )
-        print(f"{name:10} step {row[0]:>7}: IQM {row[1]:8.1f}  mean {row[2]:8.1f}  success "
-              f"{row[3]:5.0%}  left {row[4]:5.0%}  length {row[5]:5.0f}  "
-              f"({time.perf_counter() - started:.0f} s)", flush=True)  # fmt: skip
+    callback = _Evaluate(name, evaluator, max(steps // evals, 1))
+    model.learn(steps, callback=callback)
     evaluator.close()
     env.close()
-    return row
+    return callback.row
 
 
 def main() -> None:
