@@ -23,7 +23,7 @@ from pybullet_utils.bullet_client import BulletClient
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from reef_sb3.envs.organisms import TYPE_NAMES, OrganismFields
-from reef_sb3.envs.reef_auv import (
+from reef_sb3.envs.reef_auv_task import (
     ACTIONS,
     CONTEXT_DIM,
     CONTEXT_SPACE,
@@ -72,8 +72,8 @@ def observe_fleet(
 ) -> None:
     """Observation, detection, reward and termination of the sub-envs ``index`` (M,).
 
-    The same :func:`~reef_sb3.envs.reef_auv._observe` and
-    :func:`~reef_sb3.envs.reef_auv._outcome` as the single env, vehicle by vehicle.
+    The same :func:`~reef_sb3.envs.reef_auv_task._observe` and
+    :func:`~reef_sb3.envs.reef_auv_task._outcome` as the single env, vehicle by vehicle.
 
     :param state: (M, 13) rigid-body states in the order of ``index``
         (:data:`~reef_sb3.envs.torpedo_loads.STATE_FIELDS`), world frame.
@@ -148,7 +148,7 @@ class ReefAUVVecEnv(VecEnv):
     :param current: ``current, organism_mask``: the context's two parts, instead of
         ``context``.
     :param render_mode: only ``None`` (use ``ReefAUV-v0`` to render).
-    :param config: every field of :class:`~reef_sb3.envs.reef_auv.ReefAUVConfig`
+    :param config: every field of :class:`~reef_sb3.envs.reef_auv_task.ReefAUVConfig`
         (``organisms_per_type``, ``detection_radius``, ``max_steps``, ``pyb_freq``,
         ``ctrl_freq``, ``thrust_fraction``, ``vehicle=TorpedoParams(...)``, ...), checked
         as ``ReefAUVEnv`` checks them.
@@ -182,7 +182,7 @@ class ReefAUVVecEnv(VecEnv):
             )
         cfg = ReefAUVConfig.from_kwargs(config, "ReefAUVVecEnv")
         self.config = cfg
-        """The constants of every sub-env (:class:`~reef_sb3.envs.reef_auv.ReefAUVConfig`)."""
+        """The constants of every sub-env (:class:`~reef_sb3.envs.reef_auv_task.ReefAUVConfig`)."""
         self.render_mode = None
         self.auto_reset = bool(auto_reset)
         self.max_steps = int(cfg.max_steps)
