@@ -249,7 +249,7 @@ def test_bad_input_stops_with_one_message(tmp_path, args, message):
 
 
 def test_config_params_map_a_config_onto_the_search_space():
-    from reef_sb3.zoo.tuning import config_params
+    from reef_sb3.zoo.search_space import config_params
 
     config = {"learning_rate": 3e-4, "buffer_size": 250_000, "n_steps": 3, "reward_scale": 0.01,
               "policy_kwargs": {"net_arch": [128, 128]}, "exploration_final_eps": 0.5}  # fmt: skip
