@@ -85,6 +85,12 @@ def _write_atomically(path: str, write: Any) -> None:
             os.remove(tmp)
 
 
+def _write_json_atomically(path: str, data: Any) -> None:
+    """``data`` as indented JSON into ``path``, by :func:`_write_atomically`."""
+    text = json.dumps(data, indent=2) + "\n"
+    _write_atomically(path, lambda tmp: Path(tmp).write_text(text))
+
+
 def checkpoint_manifest(zip_path: str) -> str:
     """The manifest beside checkpoint ``rl_model_<k>_steps.zip``: ``rl_model_<k>_steps.json``."""
     return zip_path[: -len(".zip")] + ".json"
@@ -129,10 +135,7 @@ class ReplayCheckpointCallback(CheckpointCallback):
             _write_atomically(stats, vec_normalize.save)
             files[os.path.basename(stats)] = os.path.getsize(stats)
         manifest = {"num_timesteps": int(self.model.num_timesteps), "files": files}
-        _write_atomically(
-            checkpoint_manifest(path),
-            lambda tmp: Path(tmp).write_text(json.dumps(manifest, indent=2) + "\n"),
-        )
+        _write_json_atomically(checkpoint_manifest(path), manifest)
         _write_atomically(path, self.model.save)
         if buffer is not None:
             self.drop_buffers(keep=buffer)
@@ -163,12 +166,7 @@ class ReplayCheckpointCallback(CheckpointCallback):
                 state = json.loads(Path(manifest).read_text())
                 if os.path.basename(old) in state["files"]:
                     state["files"][os.path.basename(old)] = None  # superseded, deleted
-                    _write_atomically(
-                        manifest,
-                        lambda tmp, state=state: Path(tmp).write_text(
-                            json.dumps(state, indent=2) + "\n"
-                        ),
-                    )
+                    _write_json_atomically(manifest, state)
         self._buffers = [keep] if keep else []
 
 
