@@ -3,6 +3,7 @@ interest."""
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import Any, ClassVar, SupportsFloat
 
@@ -301,6 +302,7 @@ class ReefGridEnv(MiniGridEnv):
         self._found = 0
         self._n_targets = 0
         self._success = False
+        self._reset_done = False
 
     # ----------------------------------------------------------------------------------------
     # Context
@@ -391,6 +393,9 @@ class ReefGridEnv(MiniGridEnv):
         :return: ``(obs (347,) float32, info)``; info has ``task``, ``found``, ``n_targets``.
         """
         gym.Env.reset(self, seed=seed)
+        unknown = sorted(set(options or {}) - {"context"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid: ['context']")
         if options and options.get("context") is not None:
             self._set_context(options["context"])
         elif self._tasks is not None:
@@ -413,6 +418,7 @@ class ReefGridEnv(MiniGridEnv):
             raise ValueError(f"the layout has no ball of the colours of interest ({self.mission})")
         self._found = 0
         self._success = False
+        self._reset_done = True
         if self.render_mode == "human":
             self.render()
         return self._obs(), self._info("")
@@ -420,10 +426,23 @@ class ReefGridEnv(MiniGridEnv):
     def step(
         self, action: int | np.integer
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        """One step: 0 turn left, 1 turn right, 2 forward (see the class docstring)."""
-        a = int(action)
+        """One step: 0 turn left, 1 turn right, 2 forward (see the class docstring).
+
+        :raises RuntimeError: before the first ``reset``.
+        :raises TypeError: an action that is not an integer (a bool, a float, a string).
+        :raises ValueError: an integer other than 0, 1, 2.
+        """
+        if not self._reset_done:
+            raise RuntimeError("ReefGrid: step() before reset(); call reset() first")
+        valid = "0 (left), 1 (right) or 2 (forward)"
+        if isinstance(action, bool | np.bool_):
+            raise TypeError(f"action must be the integer {valid}, got the bool {action!r}")
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise TypeError(f"action must be the integer {valid}, got {action!r}") from None
         if a not in (0, 1, 2):
-            raise ValueError(f"action must be 0 (left), 1 (right) or 2 (forward), got {action!r}")
+            raise ValueError(f"action must be {valid}, got {action!r}")
         self.step_count += 1
         reward, terminated, failure, found = 0.0, False, "", 0
         cells, pad, is_target = self._cells, self._pad, self._is_target

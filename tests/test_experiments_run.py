@@ -111,6 +111,31 @@ def test_sigterm_mid_grid_then_rerun_skips_finished_runs_and_resumes_the_rest(tm
     assert json.loads((second / "done.json").read_text())["how"] == "final model found"
 
 
+def test_an_interrupted_mixture_of_experts_run_is_resumed_not_redone(tmp_path):
+    out = tmp_path / "moe"
+    args = "run minigrid-fixed --steps 1200 --eval-freq 400 --episodes 1 --seeds 1".split()
+    args += ["--methods", "moe", "--workers", "1", "--out", str(out)]
+    process = cli(*args, wait=False)
+    root = out / "runs/moe/seed_0"
+    deadline = time.time() + 180
+    while not list(root.glob("moe/*/rl_model_*_steps.zip")) and time.time() < deadline:
+        assert process.poll() is None, process.stdout.read()[-3000:]
+        time.sleep(0.05)
+    process.send_signal(signal.SIGTERM)
+    log = process.communicate(timeout=120)[0]
+    assert process.returncode == 143, log[-3000:]
+    steps = json.loads(next(root.glob("moe/*/interrupted.json")).read_text())["num_timesteps"]
+    assert 0 < steps < 1200
+
+    again = cli(*args)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-3000:]
+    assert "1 done" in again.stdout and not (out / "partial").exists()
+    assert f"({steps} of 1200 steps done)" in (root / "train.log").read_text()
+    assert json.loads((root / "done.json").read_text())["how"] == "resumed"
+    results = load_results(results_files(out)[("moe", 0)])
+    assert results.timesteps.tolist() == [0, 400, 800, 1200]
+
+
 def test_an_unfinished_run_without_checkpoint_is_moved_aside_and_redone(tmp_path):
     plan = make_plan("minigrid-fixed", out=tmp_path, steps=300, seeds=[0], eval_freq=150,
                      episodes=1, methods=["moe"])  # fmt: skip

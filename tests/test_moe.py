@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zipfile
 from pathlib import Path
@@ -332,11 +333,14 @@ def test_save_load_roundtrip_gives_identical_actions(grid_moe, tmp_path):
             "experts/002.zip",
             "experts/003.zip",
             "manifest.json",
+            "manifest.sha256",
         ]
-    assert manifest["format_version"] == 1
+        digest = hashlib.sha256(zf.read("manifest.json")).hexdigest()
+        assert zf.read("manifest.sha256").decode() == f"{digest}  manifest.json\n"
+    assert manifest["format_version"] == 2
     assert manifest["context_dim"] == 6 and manifest["dispatch"] == "nearest"
     assert manifest["steps_per_policy"] == STEPS and manifest["total_steps"] == 4 * STEPS
-    assert [e["algo"] for e in manifest["experts"]] == ["reef_sb3.ddqn.ddqn.DDQN"] * 4
+    assert [e["algo"] for e in manifest["experts"]] == ["ddqn"] * 4
 
     loaded = MixtureOfExperts.load(path, device="cpu")
 
@@ -363,18 +367,28 @@ def rewrite(
     replace: dict[str, bytes] | None = None,
 ) -> Path:
     """Copy an artefact, editing its manifest (``edit(manifest)``), dropping or replacing
-    members."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for name in zin.namelist():
-            if name == drop:
-                continue
-            data = (replace or {}).get(name, zin.read(name))
-            if name == "manifest.json" and edit is not None:
-                manifest = json.loads(data)
-                edit(manifest)
-                data = json.dumps(manifest).encode()
+    members. ``manifest.sha256`` follows the manifest (a consistent edit) unless it is itself
+    dropped or replaced."""
+    members = {name: data for name, data in _members(src).items() if name != drop}
+    members.update(replace or {})
+    if edit is not None:
+        manifest = json.loads(members["manifest.json"])
+        edit(manifest)
+        members["manifest.json"] = json.dumps(manifest).encode()
+    if {"manifest.json", "manifest.sha256"} <= set(members) and "manifest.sha256" not in (
+        replace or {}
+    ):
+        digest = hashlib.sha256(members["manifest.json"]).hexdigest()
+        members["manifest.sha256"] = f"{digest}  manifest.json\n".encode()
+    with zipfile.ZipFile(dst, "w") as zout:
+        for name, data in members.items():
             zout.writestr(name, data)
     return dst
+
+
+def _members(path: Path) -> dict[str, bytes]:
+    with zipfile.ZipFile(path) as zf:
+        return {name: zf.read(name) for name in zf.namelist()}
 
 
 def _corrupt(data: bytes) -> bytes:
@@ -399,9 +413,21 @@ BROKEN = {
     "missing expert": ({"drop": "experts/001.zip"}, r"'experts/001.zip' is missing"),
     "missing manifest": ({"drop": "manifest.json"}, r"'manifest.json' is missing"),
     "corrupt expert": ({"replace": "experts/002.zip"}, r"experts/002.zip' is corrupt"),
-    "corrupt expert, no checksum": (
-        {"replace": "experts/002.zip", "edit": lambda m: m["experts"][2].pop("sha256")},
-        r"experts/002.zip' could not be loaded by DDQN",
+    "expert without checksum": (
+        {"edit": lambda m: m["experts"][2].pop("sha256")},
+        r"gives no sha256 for the experts \['yellow'\].*allow_unverified=True",
+    ),
+    "bad expert checksum": (
+        {"edit": lambda m: m["experts"][2].update(sha256="abc")},
+        r"experts\[2\].sha256 is not a sha256 hex digest",
+    ),
+    "malformed manifest checksum": (
+        {"replace": "manifest.sha256"},
+        "manifest.sha256 is not '<sha256>  manifest.json'",
+    ),
+    "no manifest checksum": (
+        {"drop": "manifest.sha256"},
+        r"has no manifest.sha256.*allow_unverified=True\)\.save\(path\)",
     ),
     "invalid json": ({"replace": "manifest.json"}, "manifest.json is not valid JSON"),
     "one context too long": (
@@ -426,7 +452,7 @@ BROKEN = {
     ),
     "unknown algo": (
         {"edit": lambda m: m["experts"][0].update(algo="nowhere.Algo")},
-        "cannot import the algorithm 'nowhere.Algo'",
+        r"unknown algorithm 'nowhere.Algo'; allowed: \['a2c', 'ars',",
     ),
     "newer format": ({"edit": lambda m: m.update(format_version=99)}, "format_version 99"),
     "bad dispatch": ({"edit": lambda m: m.update(dispatch="vote")}, "unknown dispatch"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
@@ -168,6 +169,93 @@ def test_sigterm_saves_a_checkpoint_and_resume_reaches_the_total(tmp_path):
     again = reef_train(tmp_path, "--resume", str(run))
     assert again.returncode == 0 and "has finished" in again.stdout
     assert DDQN.load(run / f"{ENV}.zip").num_timesteps == 4000
+
+
+def monitor_steps(path: Path) -> list[int]:
+    """The episode lengths of an SB3 Monitor file."""
+    lines = path.read_text().splitlines()[2:]  # the JSON header and the column names
+    return [int(line.split(",")[1]) for line in lines]
+
+
+def test_a_run_killed_after_a_checkpoint_resumes_without_counting_episodes_twice(tmp_path):
+    config = write_config(
+        tmp_path, "ddqn", n_timesteps=4000, callback=evaluation("cddqn", eval_freq=2000)
+    )
+    process = reef_train(
+        tmp_path, "--algo", "ddqn", "--env", ENV, "-conf", str(config), "--save-freq", "1000",
+        wait=False,
+    )  # fmt: skip
+    run = tmp_path / "logs" / "ddqn" / f"{ENV}_1"
+    manifest, monitor = run / "rl_model_1000_steps.json", run / "0.monitor.csv"
+    deadline = time.time() + 240
+    while not (run / "rl_model_1000_steps.zip").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    recorded = json.loads(manifest.read_text())["monitors"]["0.monitor.csv"]
+    # episodes finished after the checkpoint, then a kill before the next one (no handler runs)
+    while monitor.stat().st_size <= recorded + 40 and time.time() < deadline:
+        time.sleep(0.01)
+    process.kill()
+    process.communicate(timeout=60)
+    assert not (run / "rl_model_2000_steps.zip").exists(), "killed too late for this test"
+    at_kill = monitor_steps(monitor)
+    assert sum(at_kill) > 1000  # the steps the resume plays again
+
+    resumed = reef_train(tmp_path, "--resume", str(run))
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"Trimmed {monitor}" in resumed.stdout
+    assert DDQN.load(run / f"{ENV}.zip").num_timesteps == 4000
+    lengths = monitor_steps(monitor)
+    totals = itertools.accumulate(at_kill)
+    before = [n for n, total in zip(at_kill, totals, strict=True) if total <= 1000]
+    assert lengths[: len(before)] == before  # the checkpoint's episodes are kept
+    assert sum(lengths) <= 4000  # and none is counted twice
+
+
+def test_a_run_stopped_after_its_last_checkpoint_is_finished_from_it(tmp_path):
+    config = write_config(tmp_path, "ddqn")  # 300 steps
+    done = reef_train(tmp_path, "--algo", "ddqn", "--env", ENV, "-conf", str(config),
+                      "--save-freq", "150")  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "logs" / "ddqn" / f"{ENV}_1"
+    (run / f"{ENV}.zip").unlink()  # as if killed between the last checkpoint and the save
+    (run / "interrupted.json").write_text("{}")
+    resumed = reef_train(tmp_path, "--resume", str(run))
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "had reached its 300 steps: finished from" in resumed.stdout
+    assert (run / f"{ENV}.zip").read_bytes() == (run / "rl_model_300_steps.zip").read_bytes()
+    assert not (run / "interrupted.json").exists()
+    assert DDQN.load(run / f"{ENV}.zip").num_timesteps == 300
+
+
+def test_defaults_come_first_so_abbreviated_and_repeated_flags_win():
+    from reef_sb3.zoo.train import CONFIG_DIR, with_defaults, zoo_parser
+
+    argv = with_defaults(["--algo", "ddqn", "--num-thr", "4", "--eval-fr", "5000", "--seed", "1"])
+    args = zoo_parser().parse_args([*argv, "--seed", "2"])
+    assert (args.num_threads, args.eval_freq, args.seed) == (4, 5000, 2)
+    assert args.conf_file == str(CONFIG_DIR / "ddqn.yml") and args.save_replay_buffer
+    assert args.gym_packages == ["reef_sb3"]
+    own = zoo_parser().parse_args(with_defaults(["--algo", "ddqn", "-conf", "mine.yml"]))
+    assert own.conf_file == "mine.yml"  # the user's config, not the package's
+    assert "-conf" not in with_defaults(["--algo", "ppo"])  # no zoo_configs/ppo.yml
+
+
+def test_resume_rebuilds_every_flag_of_the_original_run():
+    from reef_sb3.zoo.train import RESUME_SKIPS, args_to_argv, zoo_parser
+
+    original = [
+        "--algo", "ddqn", "--env", ENV, "--log-interval", "7", "--n-eval-envs", "3",
+        "--eval-env-kwargs", "tasks:'reef_grid/test'", "--uuid", "-params", "gamma:0.9",
+        "learning_rate:0.001", "--env-kwargs", "max_steps:50", "--gym-packages", "reef_sb3",
+        "--num-threads", "1", "--eval-freq", "-1", "-f", "somewhere", "--seed", "3",
+        "--truncate-last-trajectory", "", "-tags", "a", "b", "--save-replay-buffer",
+    ]  # fmt: skip
+    args = vars(zoo_parser().parse_args(original))
+    again = vars(zoo_parser().parse_args(args_to_argv(args, zoo_parser())))
+    assert {k: v for k, v in again.items() if k not in RESUME_SKIPS} == {
+        k: v for k, v in args.items() if k not in RESUME_SKIPS
+    }
+    assert again["log_interval"] == 7 and again["uuid"] and not again["truncate_last_trajectory"]
 
 
 def test_checkpoints_are_complete_or_skipped_and_old_buffers_go(tmp_path, capsys):

@@ -14,7 +14,9 @@ pieces are in :mod:`reef_sb3.ddqn.lean`); see :meth:`DDQN.train` and :class:`DDQ
 
 from __future__ import annotations
 
+import io
 import math
+import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -117,6 +119,7 @@ class DDQN(DQN):
         super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
+        check_hyperparameters(self)
         if self.reward_scale != 1.0 and self._vec_normalize_env is not None:
             raise ValueError(
                 f"reward_scale={self.reward_scale:g} cannot be used with a VecNormalize env: "
@@ -139,6 +142,23 @@ class DDQN(DQN):
         super()._setup_model()
         self._lean_parts: _LeanParts | None = None
         self._sampler_cache: tuple | None = None  # (buffer, batch_size, sampler or None)
+
+    @classmethod
+    def load(
+        cls: type[SelfDDQN],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        *args: Any,
+        **kwargs: Any,
+    ) -> SelfDDQN:
+        """SB3's ``load``; a mixture-of-experts artefact is refused with a pointer to
+        :meth:`reef_sb3.MixtureOfExperts.load` (SB3 would fail with "No data found").
+
+        :raises reef_sb3.moe.MoEFormatError: ``path`` is a mixture artefact.
+        """
+        from reef_sb3.moe.artefact import raise_if_mixture  # reef_sb3.moe imports this module
+
+        raise_if_mixture(path, cls.__name__)
+        return super().load(path, *args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_lean_parts", "_sampler_cache"]
@@ -389,6 +409,38 @@ class DDQN(DQN):
         self._last_original_obs = self._last_obs
         replay_buffer.add(self._last_original_obs, new_obs, buffer_action, reward, dones, infos)  # type: ignore[arg-type]
         self._last_obs = new_obs
+
+
+_RANGES: dict[str, tuple[float, float]] = {
+    "buffer_size": (1, math.inf),
+    "batch_size": (1, math.inf),
+    "learning_starts": (0, math.inf),
+    "target_update_interval": (1, math.inf),
+    "n_steps": (1, math.inf),
+    "gamma": (0.0, 1.0),
+    "tau": (0.0, 1.0),
+    "exploration_fraction": (0.0, 1.0),
+    "exploration_initial_eps": (0.0, 1.0),
+    "exploration_final_eps": (0.0, 1.0),
+}
+"""The values SB3's DQN takes without a word but cannot learn with: each hyperparameter's
+closed range (SB3 would, e.g., build a one-transition buffer for ``buffer_size=-10``)."""
+
+
+def check_hyperparameters(model: Any) -> None:
+    """Refuse hyperparameters of ``model`` (a DQN) outside :data:`_RANGES`, or a
+    ``gradient_steps`` of 0 or below -1, with a message naming the parameter."""
+    for name, (low, high) in _RANGES.items():
+        value = getattr(model, name, None)
+        if value is None:
+            continue
+        number = float(value)
+        if isinstance(value, bool) or not (math.isfinite(number) and low <= number <= high):
+            bounds = f">= {low:g}" if high == math.inf else f"in [{low:g}, {high:g}]"
+            raise ValueError(f"{name} must be {bounds}, got {value!r}")
+    steps = getattr(model, "gradient_steps", 1)
+    if steps == 0 or steps < -1:
+        raise ValueError(f"gradient_steps must be >= 1 or -1 (as many as env steps), got {steps}")
 
 
 def check_reward_scale(reward_scale: Any) -> float:

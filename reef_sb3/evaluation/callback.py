@@ -69,6 +69,8 @@ class MultiTaskEvalCallback(EventCallback):
             )
         else:
             self._given_env_settings = frozenset(ENV_SETTINGS)
+        if isinstance(eval_freq, bool) or not (int(eval_freq) == eval_freq and eval_freq > 0):
+            raise ValueError(f"eval_freq must be a positive number of steps, got {eval_freq!r}")
         self.evaluator = evaluator
         self.eval_freq = int(eval_freq)
         self.eval_at_start = bool(eval_at_start)

@@ -55,6 +55,8 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+import zipfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -263,8 +265,24 @@ def save_results(path: str | os.PathLike[str], results: RunResults) -> None:
 def load_results(path: str | os.PathLike[str]) -> RunResults:
     """Read a results file written by :class:`ResultsWriter`.
 
-    :raises ValueError: a missing key, inconsistent shapes, or a newer format version.
+    :raises FileNotFoundError: no file at ``path``.
+    :raises ValueError: a file that is not a readable ``.npz`` (damaged, cut short), a missing
+        key, inconsistent shapes, or a newer format version; the message names ``path``.
     """
+    try:
+        return _read_results(path)
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+        if isinstance(error, FileNotFoundError):
+            raise
+        raise ValueError(f"{path} is not a readable results file (damaged?): {error}") from None
+    except ValueError as error:
+        if str(path) in str(error):
+            raise
+        raise ValueError(f"{path} is not a readable results file (damaged?): {error}") from None
+
+
+def _read_results(path: str | os.PathLike[str]) -> RunResults:
+    """:func:`load_results` without its translation of read errors."""
     with np.load(Path(path), allow_pickle=False) as data:
         missing = [
             k

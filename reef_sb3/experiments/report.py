@@ -169,6 +169,14 @@ def _method_order(methods: Sequence[str]) -> list[str]:
     return first + sorted(m for m in methods if m not in first)
 
 
+def _load(path: Path) -> RunResults:
+    """:func:`load_results`, its errors (which name the file) as :class:`ReportError`."""
+    try:
+        return load_results(path)
+    except (OSError, ValueError) as error:
+        raise ReportError(str(error)) from None
+
+
 def load_experiment(directory: str | Path) -> ExperimentData:
     """Load and validate every results file of an experiment folder.
 
@@ -181,7 +189,7 @@ def load_experiment(directory: str | Path) -> ExperimentData:
     """
     directory = Path(directory)
     paths = discover_results(directory)
-    loaded = [(p, load_results(p)) for p in paths]
+    loaded = [(p, _load(p)) for p in paths]
     env_ids = sorted({r.env_id for _, r in loaded})
     if len(env_ids) != 1:
         by_env = {e: [str(p) for p, r in loaded if r.env_id == e] for e in env_ids}

@@ -480,7 +480,12 @@ def run_plan(
     """Prepare ``plan.out`` and run the runs of the grid that are not done yet.
 
     :returns: ``{"results": [state per run], "complete": bool, "stopped": bool}``.
+    :raises ExperimentError: ``workers`` below 1, an unknown ``backend``.
     """
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ExperimentError(f"--workers must be a whole number >= 1, got {workers!r}")
+    if backend not in ("local", "ray"):
+        raise ExperimentError(f"unknown backend {backend!r}; valid: 'local', 'ray'")
     prepare(plan)
     jobs = plan.jobs()
     todo = [job for job in jobs if not is_done(job)]

@@ -5,6 +5,7 @@ its DDQN/DQN experts together (``reef-train --algo moe``); :func:`train_experts`
 a call, batched or sequentially.
 """
 
+from reef_sb3.moe.artefact import EXPERT_ALGOS, register_expert_algo
 from reef_sb3.moe.batched import BatchedExperts, ExpertReplayBuffer, StackedQNetwork
 from reef_sb3.moe.mixture import DispatchRule, MixtureOfExperts, MoEFormatError
 from reef_sb3.moe.resolve import ALGOS, finite_tasks, resolve_algo
@@ -12,6 +13,7 @@ from reef_sb3.moe.training import compare_sequential_batched, train_experts
 
 __all__ = [
     "ALGOS",
+    "EXPERT_ALGOS",
     "BatchedExperts",
     "DispatchRule",
     "ExpertReplayBuffer",
@@ -20,6 +22,7 @@ __all__ = [
     "StackedQNetwork",
     "compare_sequential_batched",
     "finite_tasks",
+    "register_expert_algo",
     "resolve_algo",
     "train_experts",
 ]

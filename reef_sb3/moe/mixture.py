@@ -11,20 +11,18 @@ mixture reads the context from the observation and hands the observation to one 
 The gating is hard: :meth:`MixtureOfExperts.gating_weights` is a (batch, n_experts) one-hot
 matrix, and ``last_expert_indices`` (batch,) says which expert answered each row.
 
-Artefact (:meth:`MixtureOfExperts.save`): one zip file holding ``manifest.json`` and one
-SB3 zip per expert (``experts/000.zip``, ``experts/001.zip``, ...). See :data:`FORMAT_VERSION`
-and the ``save`` docstring for the manifest fields.
+Artefact (:meth:`MixtureOfExperts.save`): one zip file holding ``manifest.json``, its checksum
+``manifest.sha256`` and one SB3 zip per expert (``experts/000.zip``, ``experts/001.zip``, ...).
+See :data:`FORMAT_VERSION` and the ``save`` docstring for the manifest fields. Loading checks
+the checksums and the experts' algorithms (:data:`EXPERT_ALGOS`) before it unpickles anything.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib
 import io
 import json
 import os
-import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from enum import Enum
 from pathlib import Path
@@ -35,11 +33,31 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.utils import is_vectorized_observation
 
+from reef_sb3.moe.artefact import (
+    EXPERT_ALGOS,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    MANIFEST,
+    MANIFEST_CHECKSUM,
+    MoEFormatError,
+    algo_class,
+    algo_name,
+    artefact_path,
+    checksum_line,
+    load_expert,
+    open_artefact,
+    raise_if_mixture,
+    register_expert_algo,
+    verified_expert,
+    verified_manifest,
+    write_artefact,
+)
 from reef_sb3.tasks import Task, validate_context
 from reef_sb3.version import __version__
 
 __all__ = [
     "EXACT_ATOL",
+    "EXPERT_ALGOS",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "TIE_ATOL",
@@ -47,16 +65,9 @@ __all__ = [
     "Expert",
     "MixtureOfExperts",
     "MoEFormatError",
+    "raise_if_mixture",
+    "register_expert_algo",
 ]
-
-FORMAT_NAME = "reef_sb3.moe"
-"""Value of the manifest's ``format`` field."""
-
-FORMAT_VERSION = 1
-"""Version of the artefact layout written by :meth:`MixtureOfExperts.save`."""
-
-MANIFEST = "manifest.json"
-"""Name of the manifest inside the artefact."""
 
 TIE_ATOL = 1e-6
 """Two Euclidean distances closer than this count as a tie under ``"nearest"`` (contexts are
@@ -71,10 +82,6 @@ class DispatchRule(str, Enum):  # noqa: UP042  (StrEnum needs 3.11; setup.cfg al
 
     NEAREST = "nearest"  # Euclidean-nearest training context; ties -> earliest expert
     EXACT = "exact"  # training contexts only (within EXACT_ATOL); an unseen one raises ValueError
-
-
-class MoEFormatError(ValueError):
-    """A saved mixture is missing, corrupt or inconsistent (the message names the file)."""
 
 
 @runtime_checkable
@@ -469,19 +476,22 @@ class MixtureOfExperts:
     @staticmethod
     def disk_size_bytes(path: str | os.PathLike[str]) -> int:
         """Size on disk of a saved mixture (the zip file) [bytes]."""
-        return os.path.getsize(_artefact_path(path, must_exist=True))
+        return os.path.getsize(artefact_path(path, must_exist=True))
 
     # -- save / load ------------------------------------------------------------------------
     def manifest(self) -> dict[str, Any]:
-        """The JSON manifest that :meth:`save` writes (without the per-file checksums)."""
+        """The JSON manifest that :meth:`save` writes (without the per-file checksums).
+
+        :raises TypeError: an expert's class is not in the allow-list (:data:`EXPERT_ALGOS`,
+            :func:`register_expert_algo`).
+        """
         entries = []
         for i, (name, model) in enumerate(zip(self.names, self.experts, strict=True)):
-            cls = type(model)
             entries.append(
                 {
                     "name": name,
                     "context": [float(x) for x in self._contexts[i].tolist()],
-                    "algo": f"{cls.__module__}.{cls.__qualname__}",
+                    "algo": algo_name(type(model), f"expert {name!r}"),
                     "file": f"experts/{i:03d}.zip",
                     "num_timesteps": int(getattr(model, "num_timesteps", 0)),
                 }
@@ -501,15 +511,21 @@ class MixtureOfExperts:
     def save(self, path: str | os.PathLike[str], overwrite: bool = True) -> Path:
         """Write the mixture to one zip file (``.zip`` is appended when ``path`` has no suffix).
 
-        Layout::
+        Layout (format version 2)::
 
-            manifest.json       {"format": "reef_sb3.moe", "format_version": 1,
+            manifest.json       {"format": "reef_sb3.moe", "format_version": 2,
                                  "reef_sb3_version", "dispatch", "context_dim",
                                  "observation_shape", "steps_per_policy", "total_steps",
-                                 "experts": [{"name", "context", "algo" (class path), "file",
+                                 "experts": [{"name", "context", "algo" (a name in
+                                              EXPERT_ALGOS, e.g. "ddqn"), "file",
                                               "num_timesteps", "sha256"}, ...]}
+            manifest.sha256     "<sha256 of manifest.json's bytes>  manifest.json\\n"
+                                (``sha256sum -c`` reads it after unzipping)
             experts/000.zip     the first expert, as written by SB3's model.save()
             experts/001.zip     ...
+
+        :meth:`load` checks both kinds of checksum and the algorithm names before it
+        unpickles anything (see SECURITY.md for what that does and does not protect).
 
         The file is written to a temporary file beside ``path`` and then renamed over it, so
         an interrupted save never leaves a partial artefact nor destroys the previous one.
@@ -519,34 +535,26 @@ class MixtureOfExperts:
         :param overwrite: replace an existing file (default, as SB3); if False raise
             ``FileExistsError`` instead.
         :return: the path written; :meth:`disk_size_bytes` gives its size.
-        :raises TypeError: an expert is not an SB3 model (has no ``save``).
+        :raises TypeError: an expert is not an SB3 model (has no ``save``), or its class is
+            not in the allow-list (:func:`register_expert_algo`).
         """
-        target = _artefact_path(path)
+        target = artefact_path(path)
         if target.exists() and not overwrite:
             raise FileExistsError(f"{target} exists; pass overwrite=True to replace it")
-        manifest = self.manifest()
-        blobs = []
-        for name, model, entry in zip(self.names, self.experts, manifest["experts"], strict=True):
+        for name, model in zip(self.names, self.experts, strict=True):
             if not isinstance(model, BaseAlgorithm):
                 raise TypeError(f"expert {name!r} is not an SB3 model; only those can be saved")
+        manifest = self.manifest()
+        blobs = []
+        for model, entry in zip(self.experts, manifest["experts"], strict=True):
             buffer = io.BytesIO()
             model.save(buffer)
             data = buffer.getvalue()
             entry["sha256"] = hashlib.sha256(data).hexdigest()
             blobs.append((entry["file"], data))
-
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
-                zf.writestr(MANIFEST, json.dumps(manifest, indent=2))
-                for member, data in blobs:  # SB3 zips are compressed already
-                    zf.writestr(member, data)
-            os.replace(tmp_name, target)
-        except BaseException:
-            if os.path.exists(tmp_name):
-                os.unlink(tmp_name)
-            raise
+        raw = json.dumps(manifest, indent=2).encode("utf-8")
+        blobs[:0] = [(MANIFEST, raw), (MANIFEST_CHECKSUM, checksum_line(raw))]
+        write_artefact(target, blobs)
         return target
 
     @classmethod
@@ -555,48 +563,59 @@ class MixtureOfExperts:
         path: str | os.PathLike[str],
         device: str = "auto",
         custom_objects: dict[str, Any] | None = None,
+        allow_unverified: bool = False,
     ) -> MixtureOfExperts:
         """Restore a mixture written by :meth:`save`.
+
+        Before any expert is unpickled, the whole artefact is checked: ``manifest.json``
+        against ``manifest.sha256``, every expert's algorithm against the allow-list
+        (:data:`EXPERT_ALGOS` and :func:`register_expert_algo`; nothing named by the file is
+        imported), and every expert file against its ``sha256`` in the manifest. The experts
+        are SB3 zips, which unpickle code as SB3's ``load`` does: load only trusted files
+        (SECURITY.md).
 
         :param path: the zip file (``.zip`` may be left off, as with SB3).
         :param device: torch device for every expert (``"auto"``, ``"cpu"``, ``"cuda"``).
         :param custom_objects: passed to each expert's SB3 ``load``.
+        :param allow_unverified: accept an artefact *without* checksums (format version 1,
+            saved before reef_sb3 wrote ``manifest.sha256``), for a file you trust; re-save it
+            (``MixtureOfExperts.load(path, allow_unverified=True).save(path)``) to add them.
+            A checksum that is present must still match, and the allow-list still applies.
         :raises FileNotFoundError: no file at ``path``.
-        :raises MoEFormatError: (a ``ValueError``) not a zip; a missing, unreadable or invalid
-            manifest (bad JSON, unknown format or a newer version, missing fields, contexts
-            of a length other than ``context_dim`` or of different lengths, an unknown
-            dispatch rule or algorithm class); a missing or corrupt expert file (checksum
-            mismatch or SB3 cannot load it); experts whose observation space differs from
-            the manifest's ``observation_shape`` or cannot hold the context.
+        :raises MoEFormatError: (a ``ValueError``) not a zip file, or a truncated one; no
+            checksums (unless ``allow_unverified``) or a checksum that does not match; a
+            missing, unreadable or invalid manifest (bad JSON, unknown format or a newer
+            version, missing fields, contexts of a length other than ``context_dim`` or of
+            different lengths, an unknown dispatch rule, an algorithm outside the
+            allow-list); a missing expert file or one that SB3 cannot load; experts whose
+            observation space differs from the manifest's ``observation_shape`` or cannot
+            hold the context.
         """
-        target = _artefact_path(path, must_exist=True)
-        try:
-            archive = zipfile.ZipFile(target)
-        except zipfile.BadZipFile as exc:
-            raise MoEFormatError(f"{target} is not a zip file, so not a saved mixture") from exc
-        with archive:
-            manifest = _parse_manifest(_read_member(archive, MANIFEST, target), target)
-            models = []
+        target = artefact_path(path, must_exist=True)
+        with open_artefact(target) as archive:
+            manifest = verified_manifest(archive, target, allow_unverified)
+            try:
+                _parse_rule(manifest["dispatch"])
+            except ValueError as exc:
+                raise MoEFormatError(f"{target}: {MANIFEST}: {exc}") from None
+            experts = []
             for i, entry in enumerate(manifest["experts"]):
                 where = f"{target}: expert {i} ({entry['name']!r}) file {entry['file']!r}"
-                data = _read_member(archive, entry["file"], target)
-                sha = entry.get("sha256")
-                if sha is not None and hashlib.sha256(data).hexdigest() != sha:
-                    raise MoEFormatError(f"{where} is corrupt: its sha256 does not match")
-                algo = _import_algo(entry["algo"], where)
-                try:
-                    model = algo.load(
-                        io.BytesIO(data), device=device, custom_objects=custom_objects
-                    )
-                except Exception as exc:  # SB3 raises many kinds on a broken zip
-                    raise MoEFormatError(
-                        f"{where} could not be loaded by {algo.__name__}: {exc}"
-                    ) from exc
-                models.append(model)
+                algo = algo_class(entry["algo"], where)
+                experts.append((where, algo, verified_expert(archive, entry, target, where)))
+        models = [
+            load_expert(algo, data, where, device, custom_objects) for where, algo, data in experts
+        ]
+        return cls._from_manifest(manifest, models, target)
 
-        shapes = [_space_shape(m.observation_space) for m in models]
+    @classmethod
+    def _from_manifest(
+        cls, manifest: dict[str, Any], models: list[BaseAlgorithm], target: Path
+    ) -> MixtureOfExperts:
+        """The mixture of the loaded ``models``, checked against their ``manifest``."""
         expected = manifest.get("observation_shape")
-        for i, shape in enumerate(shapes):
+        for i, model in enumerate(models):
+            shape = _space_shape(model.observation_space)
             if expected is not None and shape != expected:
                 raise MoEFormatError(
                     f"{target}: manifest observation_shape {expected} does not match expert "
@@ -611,82 +630,3 @@ class MixtureOfExperts:
             )
         except ValueError as exc:
             raise MoEFormatError(f"{target}: the manifest does not fit its experts: {exc}") from exc
-
-
-# --------------------------------------------------------------------------------------------
-# Artefact helpers
-# --------------------------------------------------------------------------------------------
-def _artefact_path(path: str | os.PathLike[str], must_exist: bool = False) -> Path:
-    target = Path(path)
-    if target.suffix == "":
-        target = target.with_suffix(".zip")
-    if must_exist and not target.is_file():
-        raise FileNotFoundError(f"no saved mixture at {target}")
-    return target
-
-
-def _read_member(archive: zipfile.ZipFile, member: str, target: Path) -> bytes:
-    try:
-        return archive.read(member)
-    except KeyError:
-        raise MoEFormatError(f"{target}: {member!r} is missing from the artefact") from None
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise MoEFormatError(f"{target}: {member!r} is corrupt: {exc}") from exc
-
-
-def _parse_manifest(raw: bytes, target: Path) -> dict[str, Any]:
-    """Decode and validate ``manifest.json``; every problem raises :class:`MoEFormatError`."""
-    where = f"{target}: {MANIFEST}"
-    try:
-        manifest = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MoEFormatError(f"{where} is not valid JSON: {exc}") from exc
-    if not isinstance(manifest, dict):
-        raise MoEFormatError(f"{where} must hold a JSON object, got {type(manifest).__name__}")
-    if manifest.get("format") != FORMAT_NAME:
-        raise MoEFormatError(f"{where}: format is {manifest.get('format')!r}, not {FORMAT_NAME!r}")
-    version = manifest.get("format_version")
-    if not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
-        raise MoEFormatError(
-            f"{where}: format_version {version!r} is not supported (this reef_sb3 reads "
-            f"1..{FORMAT_VERSION}; upgrade reef_sb3 for newer files)"
-        )
-    for key, kind in (("dispatch", str), ("context_dim", int), ("experts", list)):
-        if not isinstance(manifest.get(key), kind):
-            raise MoEFormatError(f"{where}: field {key!r} missing or not a {kind.__name__}")
-    try:
-        _parse_rule(manifest["dispatch"])
-    except ValueError as exc:
-        raise MoEFormatError(f"{where}: {exc}") from None
-    if not manifest["experts"]:
-        raise MoEFormatError(f"{where}: the expert list is empty")
-    context_dim = manifest["context_dim"]
-    for i, entry in enumerate(manifest["experts"]):
-        if not isinstance(entry, dict):
-            raise MoEFormatError(f"{where}: experts[{i}] is not an object")
-        for key in ("name", "algo", "file"):
-            if not isinstance(entry.get(key), str):
-                raise MoEFormatError(f"{where}: experts[{i}].{key} missing or not a string")
-        context = entry.get("context")
-        if not isinstance(context, list) or not all(
-            isinstance(x, int | float) and not isinstance(x, bool) for x in context
-        ):
-            raise MoEFormatError(f"{where}: experts[{i}].context must be a list of numbers")
-        if len(context) != context_dim:
-            raise MoEFormatError(
-                f"{where}: experts[{i}] ({entry['name']!r}) has a context of length "
-                f"{len(context)}, but context_dim is {context_dim}"
-            )
-    return manifest
-
-
-def _import_algo(class_path: str, where: str) -> type[BaseAlgorithm]:
-    """The SB3 algorithm class named by a dotted path such as ``"reef_sb3.ddqn.ddqn.DDQN"``."""
-    module_name, _, attr = class_path.rpartition(".")
-    try:
-        algo = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise MoEFormatError(f"{where}: cannot import the algorithm {class_path!r}: {exc}") from exc
-    if not (isinstance(algo, type) and issubclass(algo, BaseAlgorithm)):
-        raise MoEFormatError(f"{where}: {class_path!r} is not an SB3 algorithm class")
-    return algo

@@ -5,7 +5,8 @@ is a contextual multi-task agent, so ``reef-enjoy`` plays ``-n`` seeded *episode
 (with :class:`~reef_sb3.evaluation.MultiTaskEvaluator`, the evaluator used during training)
 and prints one row per task plus per-split means. It reads the same run folders as rl_zoo3
 (``logs/<algo>/<env>_<n>/``) with rl_zoo3's own helpers (``get_latest_run_id``,
-``get_model_path``, ``get_saved_hyperparams``, ``get_wrapper_class``)::
+``get_model_path``, ``get_wrapper_class``); its ``args.yml`` and ``config.yml`` are read with
+:func:`reef_sb3.safe_yaml.load_run_yaml` (rl_zoo3's reader builds any tagged Python object)::
 
     python -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f logs -n 10
     python -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 --task red --record
@@ -62,7 +63,6 @@ from rl_zoo3.utils import (
     StoreDict,
     get_latest_run_id,
     get_model_path,
-    get_saved_hyperparams,
     get_wrapper_class,
 )
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -70,9 +70,9 @@ from stable_baselines3.common.utils import set_random_seed
 
 from reef_sb3.evaluation import MultiTaskEvaluator, tag_name
 from reef_sb3.moe import MixtureOfExperts
+from reef_sb3.safe_yaml import load_run_yaml
 from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
 from reef_sb3.zoo.algos import ALGOS
-from reef_sb3.zoo.train import load_run_yaml
 
 __all__ = ["EnjoyError", "FrameRecorder", "build_parser", "main", "write_gif"]
 
@@ -204,6 +204,32 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------------------------
 
 
+def _read_run_yaml(path: str) -> dict[str, Any]:
+    """A run's ``args.yml`` or ``config.yml``, read safely (:func:`load_run_yaml`).
+
+    :raises EnjoyError: a refused tag, malformed YAML or an unreadable file.
+    """
+    try:
+        return load_run_yaml(path)
+    except (ValueError, OSError) as exc:
+        raise EnjoyError(str(exc)) from None
+
+
+def _saved_hyperparams(stats_path: str) -> dict[str, Any]:
+    """The run's ``<stats_path>/config.yml`` as rl_zoo3's ``get_saved_hyperparams`` gives it
+    (``normalize`` False unless set; without a ``config.yml``, whether ``obs_rms.pkl`` exists),
+    but read safely and with no ``normalize`` string evaluated.
+
+    :raises EnjoyError: see :func:`_read_run_yaml`.
+    """
+    config_path = os.path.join(stats_path, "config.yml")
+    if not os.path.isfile(config_path):
+        return {"normalize": os.path.isfile(os.path.join(stats_path, "obs_rms.pkl"))}
+    hyperparams = _read_run_yaml(config_path)
+    hyperparams.setdefault("normalize", False)
+    return hyperparams
+
+
 def _infer_env_name(run_dir: str) -> EnvironmentName:
     """The env of a run folder: its single ``<env>/args.yml``."""
     found = sorted(glob.glob(os.path.join(glob.escape(run_dir), "*", "args.yml")))
@@ -212,7 +238,7 @@ def _infer_env_name(run_dir: str) -> EnvironmentName:
         raise EnjoyError(
             f"cannot tell the env of {run_dir}: found {len(found)} files {where}; pass --env"
         )
-    env = load_run_yaml(found[0]).get("env") or Path(found[0]).parent.name
+    env = _read_run_yaml(found[0]).get("env") or Path(found[0]).parent.name
     return EnvironmentName(str(env))
 
 
@@ -228,7 +254,7 @@ def find_run(args: argparse.Namespace) -> tuple[str, str, str, EnvironmentName]:
             raise EnjoyError(f"no run found: {run_dir} is not a folder")
         env_name = args.env if args.env is not None else _infer_env_name(run_dir)
         args_path = os.path.join(run_dir, env_name, "args.yml")
-        run_algo = load_run_yaml(args_path).get("algo") if os.path.isfile(args_path) else None
+        run_algo = _read_run_yaml(args_path).get("algo") if os.path.isfile(args_path) else None
         if args.algo is not None and run_algo is not None and args.algo != run_algo:
             raise EnjoyError(f"--algo {args.algo} but {args_path} says algo {run_algo}")
         algo = args.algo or run_algo
@@ -550,7 +576,7 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
 
     stats_path = os.path.join(log_path, env_name)
     config_path = os.path.join(stats_path, "config.yml")
-    hyperparams, _ = get_saved_hyperparams(stats_path, test_mode=True)
+    hyperparams = _saved_hyperparams(stats_path)
     if hyperparams.get("normalize"):
         raise EnjoyError(f"{config_path}: VecNormalize runs are not supported by reef-enjoy")
     for key in ("frame_stack", "vec_env_wrapper"):
@@ -560,7 +586,7 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
     env_kwargs = dict(hyperparams.get("env_kwargs") or {})
     args_path = os.path.join(stats_path, "args.yml")
     if os.path.isfile(args_path):
-        saved_args = load_run_yaml(args_path)
+        saved_args = _read_run_yaml(args_path)
         if saved_args.get("env_kwargs") is not None:
             env_kwargs = dict(saved_args["env_kwargs"])
     env_kwargs.update(args.env_kwargs or {})

@@ -23,10 +23,12 @@ import inspect
 import json
 import os
 import re
+import shutil
 import signal
 from pathlib import Path
 from typing import Any
 
+import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -91,6 +93,34 @@ def _write_json_atomically(path: str, data: Any) -> None:
     _write_atomically(path, lambda tmp: Path(tmp).write_text(text))
 
 
+def monitor_sizes(run_dir: str) -> dict[str, int]:
+    """The size in bytes of each SB3 Monitor file (``*.monitor.csv``) in ``run_dir``: Monitor
+    flushes every row, so the size marks the episodes finished so far."""
+    return {
+        os.path.basename(path): os.path.getsize(path)
+        for path in sorted(glob.glob(os.path.join(run_dir, "*.monitor.csv")))
+    }
+
+
+def trim_monitors(zip_path: str) -> list[str]:
+    """Cut each Monitor file of checkpoint ``zip_path``'s run back to its size at that
+    checkpoint (its manifest's ``monitors``), so that the episodes finished after the
+    checkpoint (lost by a crash and played again on resume) are not counted twice. Returns the
+    files trimmed; a checkpoint without the record (an older manifest) trims nothing."""
+    manifest = checkpoint_manifest(zip_path)
+    try:
+        sizes = json.loads(Path(manifest).read_text()).get("monitors", {})
+    except (OSError, ValueError):
+        return []
+    trimmed = []
+    for name, size in sizes.items():
+        path = os.path.join(os.path.dirname(zip_path), name)
+        if os.path.exists(path) and os.path.getsize(path) > size:
+            os.truncate(path, size)
+            trimmed.append(path)
+    return trimmed
+
+
 def checkpoint_manifest(zip_path: str) -> str:
     """The manifest beside checkpoint ``rl_model_<k>_steps.zip``: ``rl_model_<k>_steps.json``."""
     return zip_path[: -len(".zip")] + ".json"
@@ -101,7 +131,9 @@ class ReplayCheckpointCallback(CheckpointCallback):
 
     A checkpoint ``rl_model_<k>_steps`` is written in this order, each file under a temporary
     name and then renamed: the replay buffer, the VecNormalize statistics, a manifest
-    ``rl_model_<k>_steps.json`` (each file's name and size), and the model zip last. A
+    ``rl_model_<k>_steps.json`` (each file's name and size, and the size of each Monitor file
+    then, so that a resumed run can trim the episodes redone since; see
+    :func:`trim_monitors`), and the model zip last. A
     checkpoint whose zip exists is therefore complete unless a file was damaged afterwards,
     which :func:`latest_checkpoint` detects from the manifest's sizes. Only then are the
     older replay buffers deleted (each file is as large as the buffer): the previous
@@ -134,7 +166,11 @@ class ReplayCheckpointCallback(CheckpointCallback):
             stats = self._checkpoint_path("vecnormalize_", "pkl")
             _write_atomically(stats, vec_normalize.save)
             files[os.path.basename(stats)] = os.path.getsize(stats)
-        manifest = {"num_timesteps": int(self.model.num_timesteps), "files": files}
+        manifest = {
+            "num_timesteps": int(self.model.num_timesteps),
+            "files": files,
+            "monitors": monitor_sizes(self.save_path),
+        }
         _write_json_atomically(checkpoint_manifest(path), manifest)
         _write_atomically(path, self.model.save)
         if buffer is not None:
@@ -170,6 +206,75 @@ class ReplayCheckpointCallback(CheckpointCallback):
         self._buffers = [keep] if keep else []
 
 
+def check_config_file(path: str) -> dict[str, Any]:
+    """A ``-conf`` YAML file's mapping of env ids to hyperparameters; refuse a file that is
+    missing, not YAML, or not a non-empty mapping. (A ``.py`` file or a module name is left to
+    rl_zoo3: ``{}``.)"""
+    if not path.endswith((".yml", ".yaml")):
+        return {}
+    if not os.path.isfile(path):
+        raise ConfigError(f"config file {path} not found")
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(error, "problem", None) or error
+        raise ConfigError(f"config file {path} is not valid YAML: {problem}{where}") from None
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(
+            f"config file {path} must be a non-empty mapping of env ids to hyperparameters, "
+            f"got {data!r}"
+        )
+    return data
+
+
+EXPRESSION_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs")
+"""Config keys that rl_zoo3 ``eval``s when they are strings."""
+
+CLASS_KEYS = ("policy", "env_wrapper", "vec_env_wrapper", "callback")
+"""Config keys that name classes by dotted path (rl_zoo3 imports them)."""
+
+
+def _class_names(value: Any) -> list[str]:
+    """The dotted class names in an rl_zoo3 ``env_wrapper``/``callback`` value: a name, a
+    ``{name: kwargs}`` mapping, or a list of either."""
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, dict):
+        return [str(name) for name in value]
+    if isinstance(value, list):
+        return [name for item in value for name in _class_names(item)]
+    return []
+
+
+def check_config_values(hyperparams: dict[str, Any]) -> None:
+    """Refuse, naming the key, a config whose Python expressions do not evaluate (as rl_zoo3
+    would ``eval`` them) or whose dotted class names do not import."""
+    import importlib
+
+    import rl_zoo3.exp_manager
+
+    for key in EXPRESSION_KEYS:
+        value = hyperparams.get(key)
+        if isinstance(value, str):
+            try:
+                eval(value, vars(rl_zoo3.exp_manager))  # what rl_zoo3 does next
+            except Exception as error:
+                raise ConfigError(
+                    f"{key} {value!r} is not a Python expression rl_zoo3 can evaluate: {error}"
+                ) from None
+    for key in CLASS_KEYS:
+        for name in _class_names(hyperparams.get(key)):
+            if "." not in name:
+                continue  # an SB3 policy alias such as MlpPolicy
+            module, _, attribute = name.rpartition(".")
+            try:
+                getattr(importlib.import_module(module), attribute)
+            except (ImportError, AttributeError) as error:
+                raise ConfigError(f"unknown {key} {name!r}: {error}") from None
+
+
 class ReefExperimentManager(TuningMixin, ExperimentManager):
     """rl_zoo3's experiment manager for reef-sb3 runs (see the module docstring).
 
@@ -187,7 +292,17 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         self.checkpoint: ReplayCheckpointCallback | None = None
 
     # -- set-up ---------------------------------------------------------------------------
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        entry = check_config_file(self.config).get(self.env_name.gym_id)
+        if entry is not None and not isinstance(entry, dict):
+            raise ConfigError(
+                f"{self.config}: the entry {self.env_name.gym_id} must be a mapping of "
+                f"hyperparameters, got {entry!r}"
+            )
+        return super().read_hyperparameters()
+
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
+        check_config_values(hyperparams)
         if self.algo == "moe":
             wrapper = hyperparams.get("env_wrapper")
             if wrapper not in (None, *MOE_WRAPPER_NAMES):
@@ -195,7 +310,12 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
                     f"--algo moe wraps every expert's env in reef_sb3.ContextObservation (its "
                     f"dispatch reads the context); env_wrapper {wrapper!r} is not supported"
                 )
-        processed = super()._preprocess_hyperparams(hyperparams)
+        try:
+            processed = super()._preprocess_hyperparams(hyperparams)
+        except TypeError as error:  # a wrapper or callback built with wrong arguments
+            raise ConfigError(
+                f"{self.config}: a callback or wrapper cannot be built: {error}"
+            ) from None
         self._check_keys(ALGOS[self.algo], processed[0])
         buffer_size = processed[0].get("buffer_size")
         fresh = self.resume_dir is None and not self.trained_agent
@@ -283,8 +403,12 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
             )
             self.callbacks.append(self.checkpoint)
         self.callbacks.append(self.stop_on_signal)
-        # Append to the monitor file of a resumed run instead of replacing it.
+        # Append to the monitor file of a resumed run instead of replacing it, from the
+        # checkpoint's episodes on.
         self.monitor_kwargs = {"override_existing": not resuming, **self.monitor_kwargs}
+        if resuming and self.trained_agent:
+            for path in trim_monitors(self.trained_agent):
+                print(f"Trimmed {path} back to the episodes of {self.trained_agent}")
         for callback in self.callbacks:
             if isinstance(callback, MultiTaskEvalCallback):
                 # eval envs built like the training env: its env_kwargs and env_wrapper (the
@@ -379,6 +503,29 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
     def interrupted(self) -> int | None:
         """The signal number that stopped training, or None."""
         return self.stop_on_signal.signal_received
+
+
+def finish_from_checkpoint(
+    run_dir: str, checkpoint: str, env_name: str, replay_buffer: bool, normalize: bool
+) -> None:
+    """Give a run stopped after its last checkpoint (at the full budget) but before its final
+    save the files of a finished run, from that checkpoint: the model as ``<env_name>.zip``,
+    its replay buffer as ``replay_buffer.pkl`` if ``replay_buffer``, its VecNormalize
+    statistics as ``<env_name>/vecnormalize.pkl`` if ``normalize`` (rl_zoo3's layout). The
+    other buffers go, as at the end of a run, and ``interrupted.json`` goes."""
+    stem = checkpoint[: -len("_steps.zip")]
+    steps = stem.rsplit("_", 1)[1]
+    buffer = os.path.join(run_dir, f"rl_model_replay_buffer_{steps}_steps.pkl")
+    if replay_buffer and os.path.exists(buffer):
+        os.replace(buffer, os.path.join(run_dir, "replay_buffer.pkl"))
+    stats = os.path.join(run_dir, f"rl_model_vecnormalize_{steps}_steps.pkl")
+    if normalize and os.path.exists(stats):
+        shutil.copyfile(stats, os.path.join(run_dir, env_name, "vecnormalize.pkl"))
+    ReplayCheckpointCallback(1, run_dir).drop_buffers()
+    _write_atomically(
+        os.path.join(run_dir, f"{env_name}.zip"), lambda path: shutil.copyfile(checkpoint, path)
+    )
+    Path(run_dir, INTERRUPTED_FILE).unlink(missing_ok=True)
 
 
 def checkpoint_problem(zip_path: str) -> str | None:

@@ -23,9 +23,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from reef_sb3.zoo.experiment import ConfigError, ReefExperimentManager, latest_checkpoint
+from reef_sb3.safe_yaml import load_run_yaml
+from reef_sb3.zoo.experiment import (
+    ConfigError,
+    ReefExperimentManager,
+    finish_from_checkpoint,
+    latest_checkpoint,
+)
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "zoo_configs"
 """The repository's ``zoo_configs/`` (rl_zoo3 YAML per algorithm, keyed by env id)."""
@@ -48,82 +52,145 @@ def _absolute_conf(argv: list[str]) -> list[str]:
     return argv
 
 
+class _ParserTaken(Exception):
+    """Raised in place of rl_zoo3's ``parse_args`` once its parser is taken."""
+
+
+class _CheckedStoreDict(argparse.Action):
+    """rl_zoo3's ``StoreDict`` (``key:value`` pairs, each value ``eval``'d) that names the
+    flag and the pair it cannot evaluate."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None):
+        pairs = {}
+        for pair in values:
+            key, _, value = pair.partition(":")
+            try:
+                pairs[key] = eval(value)
+            except Exception as error:
+                raise ConfigError(
+                    f"{option_string} {pair}: the value is not a Python expression ({error}); "
+                    "quote strings, e.g. tasks:\"'reef_grid/train'\""
+                ) from None
+        setattr(namespace, self.dest, pairs)
+
+
+def zoo_parser() -> argparse.ArgumentParser:
+    """rl_zoo3's own ``train`` parser (every flag, with its defaults and actions; its
+    ``key:value`` flags say which pair does not evaluate, see :class:`_CheckedStoreDict`).
+
+    rl_zoo3 builds it inside :func:`rl_zoo3.train.train` and exposes no function for it, so
+    ``train`` is called with ``parse_args`` replaced, for the call, by one that hands back the
+    parser; nothing of the training runs.
+    """
+    import rl_zoo3.train
+
+    taken: list[argparse.ArgumentParser] = []
+    parse_args = argparse.ArgumentParser.parse_args
+
+    def take(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> Any:
+        taken.append(self)
+        raise _ParserTaken
+
+    argparse.ArgumentParser.parse_args = take  # type: ignore[method-assign]
+    try:
+        rl_zoo3.train.train()
+    except _ParserTaken:
+        pass
+    finally:
+        argparse.ArgumentParser.parse_args = parse_args  # type: ignore[method-assign]
+    from rl_zoo3.utils import StoreDict
+
+    for action in taken[0]._actions:
+        if isinstance(action, StoreDict):
+            action.__class__ = _CheckedStoreDict
+    return taken[0]
+
+
 def _has(argv: list[str], *flags: str) -> bool:
     return any(a in flags or any(a.startswith(f + "=") for f in flags) for a in argv)
 
 
-def _value(argv: list[str], *flags: str) -> str | None:
-    for i, a in enumerate(argv):
-        if a in flags and i + 1 < len(argv):
-            return argv[i + 1]
-        for f in flags:
-            if a.startswith(f + "="):
-                return a.split("=", 1)[1]
-    return None
-
-
 def with_defaults(argv: list[str]) -> list[str]:
-    """``argv`` with reef-train's defaults added where the user gave none."""
-    argv = list(argv)
-    if not _has(argv, "--gym-packages"):
-        argv += ["--gym-packages", "reef_sb3"]
-    algo = _value(argv, "--algo")
-    config = CONFIG_DIR / f"{algo}.yml"
-    if algo and not _has(argv, "-conf", "--conf-file") and config.is_file():
-        argv += ["-conf", str(config)]
-    if not _has(argv, "--num-threads"):
-        argv += ["--num-threads", "1"]
-    if not _has(argv, "--eval-freq"):
-        argv += ["--eval-freq", "-1"]
-    if not _has(argv, "--save-replay-buffer"):
-        argv += ["--save-replay-buffer"]
+    """``argv`` after reef-train's defaults, so that the user's flags come last and win as
+    rl_zoo3 would have them (abbreviations such as ``--num-thr 4`` and repeated flags
+    included). ``-conf zoo_configs/<algo>.yml`` is among the defaults when that file exists for
+    the ``--algo`` that rl_zoo3's parser reads from ``argv``."""
+    known, _ = zoo_parser().parse_known_args(argv)
+    defaults = ["--gym-packages", "reef_sb3", "--num-threads", "1", "--eval-freq", "-1"]
+    defaults += ["--save-replay-buffer"]
+    config = CONFIG_DIR / f"{known.algo}.yml"
+    if config.is_file():
+        defaults += ["-conf", str(config)]
+    return [*defaults, *argv]
+
+
+RESUME_SKIPS = frozenset({"trained_agent", "n_timesteps", "help"})
+"""``args.yml`` keys that ``--resume`` sets itself (``-i`` the checkpoint, ``-n`` the steps
+left) or that are no flag."""
+
+
+def args_to_argv(args: dict[str, Any], parser: argparse.ArgumentParser) -> list[str]:
+    """The flags that make ``parser`` give back ``args`` (an rl_zoo3 ``args.yml``), for every
+    key that differs from the parser's default; keys in :data:`RESUME_SKIPS` and keys that are
+    no flag of ``parser`` are left out."""
+    argv: list[str] = []
+    for action in parser._actions:
+        key = action.dest
+        if key in RESUME_SKIPS or key not in args or not action.option_strings:
+            continue
+        value, flag = args[key], action.option_strings[-1]
+        if value == action.default:
+            continue
+        if isinstance(action, argparse._StoreTrueAction):
+            argv.append(flag)
+        elif isinstance(value, dict):  # rl_zoo3's StoreDict: key:value, the value eval'd
+            argv += [flag, *(f"{k}:{v!r}" for k, v in value.items())]
+        elif isinstance(value, list | tuple):
+            argv += [flag, *map(str, value)]
+        elif action.type is bool:  # argparse's bool("False") is True: only "" is False
+            argv += [flag, "1" if value else ""]
+        else:
+            argv += [flag, str(value)]
     return argv
 
 
-def load_run_yaml(path: str) -> dict[str, Any]:
-    """A run's ``config.yml`` or ``args.yml`` as a dict (rl_zoo3 writes them with Python
-    objects such as OrderedDicts, so they need yaml's unsafe loader: load only your own)."""
-    with open(path, encoding="utf-8") as f:
-        return dict(yaml.load(f, Loader=yaml.UnsafeLoader) or {})
-
-
 def resume_argv(run_dir: str, extra: list[str]) -> list[str]:
-    """The rl_zoo3 arguments that continue the run in ``run_dir`` from its newest checkpoint
-    (its saved ``args.yml``, ``-i`` the checkpoint, ``-n`` the steps left); ``extra`` flags
-    come last, so they override."""
+    """The rl_zoo3 arguments that continue the run in ``run_dir`` from its newest checkpoint:
+    every flag of its saved ``args.yml``, ``-i`` the checkpoint, ``-n`` the steps left;
+    ``extra`` flags come last, so they override."""
     found = glob.glob(os.path.join(run_dir, "*", "args.yml"))
     if not found:
         raise ConfigError(f"{run_dir} is not a reef-train run folder (no */args.yml in it)")
     args = load_run_yaml(found[0])
+    if args.get("optimize_hyperparameters"):
+        raise ConfigError(
+            f"{run_dir} is an -optimize run: run the same command again, the study resumes "
+            "from its storage"
+        )
     final = os.path.join(run_dir, f"{args['env']}.zip")
     if os.path.exists(final):
         raise RunFinished(f"{run_dir} has finished (final model {final}): nothing to resume")
     config = load_run_yaml(os.path.join(os.path.dirname(found[0]), "config.yml"))
     total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
     checkpoint, done = latest_checkpoint(run_dir)
-    argv = [
-        "--algo", args["algo"], "--env", args["env"], "--seed", str(args["seed"]),
-        "-f", args["log_folder"], "--eval-freq", str(args["eval_freq"]),
-        "--eval-episodes", str(args["eval_episodes"]), "--vec-env", args["vec_env"],
-        "--device", args["device"], "--num-threads", str(args["num_threads"]),
-        "--verbose", str(args["verbose"]), "--save-freq", str(args["save_freq"]),
-        "-i", checkpoint, "-n", str(total - done),
-    ]  # fmt: skip
-    if args.get("conf_file"):
-        argv += ["-conf", args["conf_file"]]
-    if args.get("tensorboard_log"):
-        argv += ["-tb", args["tensorboard_log"]]
-    if args.get("gym_packages"):
-        argv += ["--gym-packages", *args["gym_packages"]]
-    for flag, key in (("-params", "hyperparams"), ("--env-kwargs", "env_kwargs")):
-        if args.get(key):
-            argv += [flag, *(f"{k}:{v!r}" for k, v in dict(args[key]).items())]
-    if args.get("save_replay_buffer"):
-        argv += ["--save-replay-buffer"]
-    if args.get("progress"):
-        argv += ["-P"]
+    if done >= total:  # stopped after its last checkpoint, before the final save
+        keep_buffer = bool(args.get("save_replay_buffer")) and args["algo"] != "moe"
+        normalize = bool(config.get("normalize"))
+        finish_from_checkpoint(run_dir, checkpoint, args["env"], keep_buffer, normalize)
+        raise RunFinished(f"{run_dir} had reached its {total} steps: finished from {checkpoint}")
+    argv = [*args_to_argv(args, zoo_parser()), "-i", checkpoint, "-n", str(total - done)]
     print(f"Resuming {run_dir} from {checkpoint} ({done} of {total} steps done)")
     return [*argv, *extra]
+
+
+def _check_argv(argv: list[str]) -> None:
+    """Refuse a ``-n``/``--n-timesteps`` (abbreviated or not) that is not positive, or a
+    ``key:value`` flag whose value does not evaluate."""
+    parser = zoo_parser()
+    parser.set_defaults(n_timesteps=None)
+    steps = parser.parse_known_args(argv)[0].n_timesteps
+    if steps is not None and steps <= 0:
+        raise ConfigError(f"-n/--n-timesteps must be a positive number of steps, got {steps}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,9 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     import rl_zoo3.train
 
     try:
-        steps = _value(rest, "-n", "--n-timesteps")
-        if steps is not None and not (steps.lstrip("+").isdigit() and int(steps) > 0):
-            raise ConfigError(f"-n/--n-timesteps must be a positive number of steps, got {steps}")
+        _check_argv(rest)
         if ours.resume:
             rest = resume_argv(ours.resume, rest)
         sys.argv = ["reef-train", *with_defaults(_absolute_conf(rest))]
@@ -159,7 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     except RunFinished as done:
         print(f"reef-train: {done}")
         return 0
-    except (ConfigError, ValueError, FileExistsError) as error:
+    except OSError as error:  # a folder it cannot write: read-only, a file, a full disk
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"reef-train: error: cannot write {where}{error.strerror or error}", file=sys.stderr)
+        return 2
+    except (ConfigError, ValueError) as error:
         print(f"reef-train: error: {error}", file=sys.stderr)
         return 2
     if managers and managers[0].interrupted is not None:
@@ -170,4 +239,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     sys.exit(main())
 
-__all__ = ["load_run_yaml", "main", "resume_argv", "with_defaults"]
+__all__ = ["args_to_argv", "load_run_yaml", "main", "resume_argv", "with_defaults", "zoo_parser"]
