@@ -1,7 +1,14 @@
 """Organisms on the reef floor and the oracle detector.
 
 The organisms are plain numpy data, never PyBullet bodies (as bodies they would make every
-physics step about 30x slower). Positions are in the world frame (x east, y north) [m].
+physics step about 30x slower). They lie on the seabed (world z = 0); their positions are
+(x east, y north) in the world frame [m].
+
+The detector is a sphere around the vehicle's CG: it sees an organism within the 3-D distance
+``sqrt(d_max**2 + h**2)``, ``d_max`` the detection radius and ``h`` the altitude that depth
+keeping holds. At that altitude it sees the seabed disc of radius ``d_max`` around the point
+below the vehicle; a vehicle carried far from the seabed (or through it: there is no contact)
+sees nothing.
 
 :class:`OrganismField` holds one episode's organisms (``ReefAUV-v0``); :class:`OrganismFields`
 holds N of them as (N, n) arrays (:class:`reef_sb3.envs.reef_auv_vec.ReefAUVVecEnv`). Both
@@ -51,6 +58,7 @@ def detect_into(
     found_per_type: np.ndarray,
     x: float,
     y: float,
+    z: float,
     cos_h: float,
     sin_h: float,
     range_sq: float,
@@ -59,23 +67,26 @@ def detect_into(
 ) -> None:
     """The oracle detector at one vehicle pose; marks what it sees as found.
 
-    :param ox: ``ox, oy`` (n,): organism positions [m], same frame as ``x, y``.
+    :param ox: ``ox, oy`` (n,): organism positions on the seabed [m], world axes, same origin
+        as ``x, y``.
     :param types: (n,) organism types (int).
     :param found: (n,) bool, updated in place.
     :param found_per_type: (n_types,) int counts of found organisms, updated in place.
-    :param x: ``x, y``: vehicle position [m].
+    :param x: ``x, y``: vehicle (CG) position [m], world axes.
+    :param z: height of the vehicle's CG above the seabed [m] (world z).
     :param cos_h: ``cos_h, sin_h``: cosine and sine of the heading (counter-clockwise from x).
-    :param range_sq: ``d_max ** 2`` [m^2] (horizontal distance).
+    :param range_sq: square of the detector's 3-D range [m^2] (:attr:`OrganismField.range_sq`).
     :param seen: (4 n_types,) output, zeroed first: organisms within ``d_max`` (``l``).
     :param new: (4 n_types,) output, zeroed first: those seen for the first time (``n``);
         both indexed ``type * 4 + quadrant`` (:data:`QUADRANT_NAMES`).
     """
     seen[:] = 0
     new[:] = 0
+    horizontal_sq = range_sq - z * z  # the seabed disc within the 3-D range
     for m in range(ox.shape[0]):
         dx = ox[m] - x
         dy = oy[m] - y
-        if dx * dx + dy * dy <= range_sq:
+        if dx * dx + dy * dy <= horizontal_sq:
             behind = 2 if (cos_h * dx + sin_h * dy) < 0.0 else 0  # body x < 0
             left = 1 if (cos_h * dy - sin_h * dx) > 0.0 else 0  # body y > 0
             kind = types[m]
@@ -97,13 +108,15 @@ class _OrganismLayout:
         area_centres: np.ndarray,
         area_radius: float,
         detection_radius: float,
+        altitude: float,
     ) -> None:
         self.counts = np.asarray(counts, dtype=np.int64)
         self.types = np.repeat(np.arange(len(self.counts)), self.counts)
         self.area_centres = np.asarray(area_centres, dtype=np.float64)
         self.area_radius = float(area_radius)
         self.detection_radius = float(detection_radius)
-        self.range_sq = self.detection_radius**2
+        self.range_sq = self.detection_radius**2 + float(altitude) ** 2
+        """Square of the detector's 3-D range [m^2]: ``d_max**2 + altitude**2``."""
         self.remaining_denominator = np.maximum(self.counts, 1).astype(np.float64)
 
 
@@ -114,7 +127,9 @@ class OrganismField(_OrganismLayout):
     :param area_centres: centre of each type's area, world frame relative to the start, shape
         (4, 2) [m].
     :param area_radius: radius of each type's (disc-shaped) area [m].
-    :param detection_radius: the detector's range ``d_max``, horizontal distance [m].
+    :param detection_radius: ``d_max``, the radius of the seabed disc the detector sees from
+        ``altitude`` [m] (module docstring).
+    :param altitude: height of the vehicle's CG above the seabed that depth keeping holds [m].
     """
 
     def __init__(
@@ -123,8 +138,9 @@ class OrganismField(_OrganismLayout):
         area_centres: np.ndarray,
         area_radius: float,
         detection_radius: float,
+        altitude: float,
     ) -> None:
-        super().__init__(counts, area_centres, area_radius, detection_radius)
+        super().__init__(counts, area_centres, area_radius, detection_radius, altitude)
         n = len(self.types)
         self.found = np.zeros(n, dtype=bool)
         self.found_per_type = np.zeros(len(self.counts), dtype=np.int64)
@@ -158,22 +174,23 @@ class OrganismField(_OrganismLayout):
         with no organisms)."""
         return (self.counts - self.found_per_type) / self.remaining_denominator
 
-    def detect(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+    def detect(self, position: Sequence[float], heading: float) -> tuple[np.ndarray, np.ndarray]:
         """Run the oracle detector at the vehicle's pose and mark what it sees as found.
 
-        :param position: vehicle position, world frame, shape (2,) [m].
+        :param position: vehicle (CG) position (x, y, z), world frame [m], z the height above
+            the seabed.
         :param heading: vehicle heading, counter-clockwise from world +x [rad].
-        :return: ``(l, n)``, each shape (16,) int: organisms within ``d_max`` (``l``) and those
-            among them seen for the first time (``n``), indexed ``type * 4 + quadrant`` with
-            the quadrants of :data:`QUADRANT_NAMES`.
+        :return: ``(l, n)``, each shape (16,) int: organisms in range (``l``) and those among
+            them seen for the first time (``n``), indexed ``type * 4 + quadrant`` with the
+            quadrants of :data:`QUADRANT_NAMES`.
         """
         n_bins = 4 * len(self.counts)
         seen = np.zeros(n_bins, dtype=np.int64)
         new = np.zeros(n_bins, dtype=np.int64)
+        x, y, z = (float(v) for v in position)
         detect_into(
-            self.x, self.y, self.types, self.found, self.found_per_type,
-            float(position[0]), float(position[1]), float(np.cos(heading)),
-            float(np.sin(heading)), self.range_sq, seen, new,
+            self.x, self.y, self.types, self.found, self.found_per_type, x, y, z,
+            float(np.cos(heading)), float(np.sin(heading)), self.range_sq, seen, new,
         )  # fmt: skip
         return seen, new
 
@@ -189,7 +206,8 @@ class OrganismFields(_OrganismLayout):
     :param counts: number of organisms of each type, shape (4,) (the same for every field).
     :param area_centres: (4, 2) centre of each type's area relative to the start [m].
     :param area_radius: radius of each type's area [m].
-    :param detection_radius: the detector's range ``d_max`` [m].
+    :param detection_radius: ``d_max`` [m], as :class:`OrganismField`'s.
+    :param altitude: the vehicles' set altitude [m], as :class:`OrganismField`'s.
     """
 
     def __init__(
@@ -199,8 +217,9 @@ class OrganismFields(_OrganismLayout):
         area_centres: np.ndarray,
         area_radius: float,
         detection_radius: float,
+        altitude: float,
     ) -> None:
-        super().__init__(counts, area_centres, area_radius, detection_radius)
+        super().__init__(counts, area_centres, area_radius, detection_radius, altitude)
         n = len(self.types)
         self.x = np.zeros((n_fields, n))
         self.y = np.zeros((n_fields, n))

@@ -9,7 +9,6 @@ kernels) are in :mod:`reef_sb3.envs.reef_auv_task`, shared with the batched env
 
 from __future__ import annotations
 
-import operator
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -18,8 +17,11 @@ import gymnasium as gym
 import numpy as np
 import pybullet
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from pybullet_utils.bullet_client import BulletClient
 
+from reef_sb3.envs.checks import discrete_action
+from reef_sb3.envs.currents import CurrentProcess, CurrentVariation, start_current_process
 from reef_sb3.envs.organisms import QUADRANT_NAMES, TYPE_NAMES, OrganismField
 from reef_sb3.envs.reef_auv_task import (
     ACTIONS,
@@ -35,6 +37,7 @@ from reef_sb3.envs.reef_auv_task import (
     episode_task,
     initial_context,
     observe_vehicle,
+    task_variation,
     validate_auv_context,
 )
 from reef_sb3.envs.torpedo import TorpedoAUV
@@ -79,7 +82,17 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
     depth keeping holds) and the 0/1 mask of types of interest. Given as ``context=`` or as
     ``current=`` and ``organism_mask=``; changed per episode with
     ``reset(options={"context": c})``; drawn per episode from a task set with ``tasks=``
-    (``info["task"]`` names the task; a set's contexts are all checked at construction).
+    (``info["task"]`` names the task; a set's contexts and options are all checked at
+    construction).
+
+    ## Time-varying current
+    With ``current_variation=CurrentVariation(...)`` (or a task's ``current_variation``
+    option) the current varies within the episode around the task's (its mean): it is drawn
+    at reset and after every step from a generator spawned from the episode's, held through
+    the next control step, and clipped to the bounds above. :attr:`context` is the current
+    acting now (so :class:`reef_sb3.ContextObservation` shows it), :attr:`task_context` the
+    task's; ``info["context"]`` repeats the present context (7 floats) in such episodes. A
+    change of the current carries the vehicle with the water (docs/design.md).
 
     ## Rewards
     ``reward_success`` (+1000) when every organism of interest has been detected;
@@ -87,7 +100,8 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
     start; otherwise ``(n_type . c_o / |c_o|_1) * reward_new - step_penalty``.
 
     ## Episode end
-    Terminated on success or failure; truncated after ``max_steps`` (500) steps.
+    Terminated on success or failure; truncated after ``max_steps`` (500) steps. ``step``
+    before the first ``reset`` raises ``gymnasium.error.ResetNeeded``.
 
     ## Arguments
     ``context``, ``tasks``, ``current``, ``organism_mask`` (above), ``render_mode``
@@ -128,7 +142,7 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         self.start_heading = cfg.start_heading
         self.start = np.zeros(2)
         self.organisms = OrganismField(
-            cfg.counts, cfg.area_centres, cfg.area_radius, cfg.detection_radius
+            cfg.counts, cfg.area_centres, cfg.area_radius, cfg.detection_radius, cfg.altitude
         )
         self.action_space = spaces.Discrete(len(ACTIONS))
         self.observation_space = cfg.observation_space()
@@ -158,54 +172,80 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         self._task_name: str | None = None
         self._found_of_interest = 0
         self._distance = 0.0
+        self._variation: CurrentVariation | None = cfg.current_variation
+        self._process: CurrentProcess | None = None
+        self._needs_reset = True
         self.set_context(self._context)
         self._obs = np.zeros(OBSERVATION_DIM, dtype=np.float32)
 
     # --- context ---------------------------------------------------------------------------
     @property
     def context(self) -> np.ndarray:
-        """The current task context, float32 (7,): current (world, m/s) then organism mask."""
+        """The context now, float32 (7,): the current acting on the vehicle (world frame,
+        m/s; with a current variation, its present value) then the organism mask."""
         return self._context.copy()
 
+    @property
+    def task_context(self) -> np.ndarray:
+        """The task's context, float32 (7,): as :attr:`context`, with the task's (mean)
+        current."""
+        return self._task_context.copy()
+
     def set_context(self, context: Sequence[float] | np.ndarray) -> None:
-        """Change the context; takes effect at once (normally call it between episodes)."""
-        self._context = validate_auv_context(context)
-        self.vehicle.set_current(tuple(float(x) for x in self._context[:3]))
-        self._mask = self._context[3:] > 0
+        """Change the task's context; takes effect at once (normally call it between
+        episodes; a varying current goes on around the new mean)."""
+        self._task_context = validate_auv_context(context)
+        self._mask = self._task_context[3:] > 0
         self._n_interest = int(self._mask.sum())
         self._total_of_interest = int(self.organisms.counts[self._mask].sum())
+        self._update_current(carry=False)
+
+    def _update_current(self, carry: bool) -> None:
+        """Set :attr:`context` from the task's and the current process, and give the vehicle
+        its current, carrying it with the water if ``carry``."""
+        context = self._task_context.copy()
+        if self._process is not None:
+            context[:2] = self._process.current(*context[:2].tolist())
+        self._context = context
+        current = tuple(context[:3].tolist())
+        if carry:
+            self.vehicle.change_current(current)
+        else:
+            self.vehicle.set_current(current)
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        context, task_name = episode_task(options, self._tasks, self.np_random)
-        if context is not None:
-            self.set_context(context)
-        self._task_name = task_name
+        task = episode_task(options, self._tasks, self.np_random)
+        if task.options is not None:
+            self._variation = task_variation(task.options, self.config.current_variation)
+        self._process = None
+        if task.context is not None:
+            self.set_context(task.context)
+        self._task_name = task.name
         self.organisms.sample(self.np_random, self.start)
+        self._process = start_current_process(self._variation, self.ctrl_freq, self.np_random)
+        self._update_current(carry=False)
         self.vehicle.reset(self.start, self.start_heading)
         self._steps = 0
         self._track = []
+        self._needs_reset = False
         self._observe()
         return self.config.observation(self._obs), self._info(0)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._client is None:
             raise RuntimeError("step() called on a closed ReefAUVEnv")
-        try:  # ints, numpy integer scalars and 0-d integer arrays
-            index = operator.index(action)
-        except TypeError:
-            index = -1
-        if not 0 <= index < len(ACTIONS):
-            raise ValueError(
-                f"invalid action {action!r}: ReefAUV-v0 takes an integer in "
-                f"[0, {len(ACTIONS)}) ({', '.join(ACTIONS)})"
-            )
-        self.vehicle.actuators[2:4] = self._commands[index]
+        if self._needs_reset:
+            raise ResetNeeded("ReefAUVEnv.step() called before reset(): call reset() first")
+        self.vehicle.actuators[2:4] = self._commands[discrete_action(action, ACTIONS, "ReefAUV-v0")]
         self.vehicle.advance(self.substeps)
         self._steps += 1
+        if self._process is not None:
+            self._process.advance()
+            self._update_current(carry=True)
         reward, terminated, failure = self._observe()
         truncated = not terminated and self._steps >= self.max_steps
         if self.render_mode == "human":
@@ -239,6 +279,8 @@ class ReefAUVEnv(gym.Env[np.ndarray, np.int64]):
         }
         if self._task_name is not None:
             info["task"] = self._task_name
+        if self._process is not None:
+            info["context"] = tuple(self._context.tolist())
         return info
 
     # --- rendering and lifetime ------------------------------------------------------------
@@ -281,6 +323,7 @@ __all__ = [
     "OBSERVATION_LAYOUT",
     "QUADRANT_NAMES",
     "TYPE_NAMES",
+    "CurrentVariation",
     "ReefAUVConfig",
     "ReefAUVEnv",
     "check_task_contexts",

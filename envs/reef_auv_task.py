@@ -1,29 +1,31 @@
 """The ``ReefAUV-v0`` task, shared by the single env (:mod:`reef_sb3.envs.reef_auv`) and the
 batched one (:mod:`reef_sb3.envs.reef_auv_vec`), so both follow the same rules: the constants,
-the context checks, the spaces, :class:`ReefAUVConfig` and the compiled observation/reward
-kernels (docs/design.md#auv-task).
+the context and task checks, the spaces, :class:`ReefAUVConfig` and the compiled
+observation/reward kernels (docs/design.md#auv-task). The time-varying current is
+:mod:`reef_sb3.envs.currents`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import numbers
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from reef_sb3.envs.currents import CurrentVariation, finite_number
 from reef_sb3.envs.organisms import TYPE_NAMES, detect_into
 from reef_sb3.envs.torpedo_params import TorpedoParams
-from reef_sb3.tasks import TaskSet, check_interest_mask, validate_context
+from reef_sb3.tasks import AUV_MAX_CURRENT as MAX_CURRENT
+from reef_sb3.tasks import Task, TaskSet, check_interest_mask, validate_context
 
 CONTEXT_DIM = 7
-"""Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4)."""
-MAX_CURRENT = 5.0
-"""Largest accepted horizontal current component |c_x|, |c_y| [m/s] (the vehicle makes about
-1.8 m/s)."""
+"""Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4).
+``MAX_CURRENT`` (5 m/s, :data:`reef_sb3.tasks.AUV_MAX_CURRENT`) bounds |c_x| and |c_y|."""
 MAX_VERTICAL_CURRENT = 0.5
 """Largest accepted vertical current |c_z| [m/s]. The depth keeping's heave force (60 N at
 most) meets the heave drag of the held vehicle at 0.56 m/s; beyond that the current carries
@@ -75,18 +77,20 @@ def validate_auv_context(context: Any) -> np.ndarray:
 
 
 def check_task_contexts(tasks: Any) -> None:
-    """Validate every context of a finite task set (:func:`validate_auv_context`), so a bad
-    task stops the env's construction rather than the episode that draws it; a sampler's
-    draws are checked as they are drawn.
+    """Validate every context and env option of a finite task set
+    (:func:`validate_auv_context`, :func:`task_variation`), so a bad task stops the env's
+    construction rather than the episode that draws it; a sampler's draws are checked as they
+    are drawn.
 
     :param tasks: what :func:`reef_sb3.tasks.resolve_tasks` returned (a ``TaskSet``, another
         sampler, or None).
-    :raises ValueError: a task's context is invalid; the message names the task.
+    :raises ValueError: a task's context or option is invalid; the message names the task.
     """
     if isinstance(tasks, TaskSet):
         for task in tasks:
             try:
                 validate_auv_context(task.context)
+                task_variation(task.options, None)
             except ValueError as exc:
                 raise ValueError(f"task {task.name!r}: {exc}") from exc
 
@@ -105,12 +109,24 @@ def initial_context(
     return validate_auv_context(context)
 
 
+class EpisodeTask(NamedTuple):
+    """What a ``reset`` of ``ReefAUV-v0`` was given or drew (:func:`episode_task`)."""
+
+    context: Any
+    """The episode's context (a (7,) vector, unchecked), or None: keep the last one."""
+    name: str | None
+    """The task's name (``info["task"]``), or None for a bare vector or no task."""
+    options: Mapping[str, Any] | None
+    """The task's env options (:attr:`reef_sb3.tasks.Task.options`; ``{}`` for a bare
+    vector), or None: keep the last task's."""
+
+
 def episode_task(
     options: dict[str, Any] | None, tasks: Any, rng: np.random.Generator
-) -> tuple[Any, str | None]:
-    """The context of a new episode and its task name, as ``ReefAUV-v0``'s ``reset`` picks
-    them: ``options["context"]`` (a vector or a :class:`~reef_sb3.tasks.Task`), else a draw
-    from ``tasks`` (a sampler, or None) with ``rng``, else ``(None, None)`` (keep the context).
+) -> EpisodeTask:
+    """The task of a new episode, as ``ReefAUV-v0``'s ``reset`` picks it:
+    ``options["context"]`` (a vector or a :class:`~reef_sb3.tasks.Task`), else a draw from
+    ``tasks`` (a sampler, or None) with ``rng``, else none (keep the context and options).
 
     :raises ValueError: an option other than ``"context"``.
     """
@@ -119,12 +135,37 @@ def episode_task(
     if unknown:
         raise ValueError(f"unknown reset option(s) {unknown}; valid: ['context']")
     if "context" in options:
-        context = options["context"]
-        return getattr(context, "context", context), getattr(context, "name", None)
+        given = options["context"]
+        if isinstance(given, Task):
+            return EpisodeTask(given.context, given.name, given.options)
+        return EpisodeTask(given, None, {})
     if tasks is not None:
         task = tasks.sample(rng)
-        return task.context, task.name
-    return None, None
+        return EpisodeTask(task.context, task.name, task.options)
+    return EpisodeTask(None, None, None)
+
+
+TASK_OPTIONS: tuple[str, ...] = ("current_variation",)
+"""The env options a task may carry (:attr:`reef_sb3.tasks.Task.options`)."""
+
+
+def task_variation(
+    options: Mapping[str, Any], default: CurrentVariation | None
+) -> CurrentVariation | None:
+    """The current variation of a task's episodes: its ``"current_variation"`` option where
+    it has one, else ``default`` (the env's ``current_variation``).
+
+    :raises ValueError: an option ``ReefAUV-v0`` does not know (valid: :data:`TASK_OPTIONS`),
+        or a bad ``current_variation``.
+    """
+    unknown = sorted(set(options) - set(TASK_OPTIONS))
+    if unknown:
+        raise ValueError(
+            f"unknown task option(s) {unknown} for ReefAUV-v0; valid: {list(TASK_OPTIONS)}"
+        )
+    if "current_variation" in options:
+        return CurrentVariation.from_option(options["current_variation"])
+    return default
 
 
 CONTEXT_SPACE = spaces.Box(
@@ -133,6 +174,41 @@ CONTEXT_SPACE = spaces.Box(
 )
 """Bounds of the (7,) context: horizontal current within +-:data:`MAX_CURRENT` m/s, vertical
 within +-:data:`MAX_VERTICAL_CURRENT` m/s, mask in [0, 1]."""
+
+
+_FINITE_FIELDS: dict[str, str] = {
+    "area_distance": "m",
+    "area_radius": "m",
+    "detection_radius": "m",
+    "failure_distance": "m",
+    "reward_success": "",
+    "reward_fail": "",
+    "reward_new": "",
+    "step_penalty": "",
+    "thrust_fraction": "",
+    "fin_angle_deg": "deg",
+    "altitude": "m",
+    "start_heading_deg": "deg",
+}
+"""The real-valued fields of :class:`ReefAUVConfig` and their units ("": none)."""
+
+
+def _positive_int(name: str, value: Any, unit: str) -> int:
+    """``value`` as an int, or ``ValueError`` unless it is a positive integer (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer [{unit}], got {value!r}")
+    return int(value)
+
+
+def _organism_counts(value: Any) -> np.ndarray:
+    """(4,) int64 organisms per type from one integer or 4, each >= 1, else ``ValueError``."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iu" or arr.shape not in ((), (4,)) or np.any(arr < 1):
+        raise ValueError(
+            "organisms_per_type must be one integer >= 1 or four of them (one per type, "
+            f"{list(TYPE_NAMES)}), got {value!r}"
+        )
+    return np.broadcast_to(arr.astype(np.int64), (4,)).copy()
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,7 +220,7 @@ class ReefAUVConfig:
     """
 
     organisms_per_type: int | Sequence[int] = 125
-    """Organisms of each type (one number or 4)."""
+    """Organisms of each type (one integer or 4), each >= 1."""
     area_distance: float = 5.0
     """Distance of each type's area centre from the start [m]."""
     area_bearings_deg: Sequence[float] = (45.0, 135.0, 225.0, 315.0)
@@ -152,7 +228,9 @@ class ReefAUVConfig:
     area_radius: float = 3.0
     """Radius of each type's disc-shaped area [m]."""
     detection_radius: float = 2.0
-    """Range ``d_max`` of the detector (horizontal distance) [m]."""
+    """``d_max`` [m]: from ``altitude`` the detector sees the seabed disc of this radius
+    around the point below the vehicle; it sees organisms within the 3-D distance
+    ``sqrt(d_max**2 + altitude**2)`` of the CG (:mod:`reef_sb3.envs.organisms`)."""
     failure_distance: float = 10.0
     """Distance from the start that ends the episode with ``reward_fail`` [m]."""
     reward_success: float = 1000.0
@@ -172,11 +250,12 @@ class ReefAUVConfig:
     at 20 Hz a 100 s random trajectory ends within about 25 cm of the converged one, at 40 Hz
     within 7 cm, at twice the cost per step (``bench/auv_physics.py``)."""
     thrust_fraction: float = 0.5
-    """Thrust of the forward, turn and (negated) backward actions, fraction of the maximum."""
+    """Thrust of the forward, turn and (negated) backward actions, fraction of the maximum,
+    in [0, 1]."""
     fin_angle_deg: float = 45.0
     """Rudder angle of the turn actions [deg]."""
     altitude: float = 2.0
-    """Height of the CG above the seabed that depth keeping holds [m]."""
+    """Height of the CG above the seabed that depth keeping holds [m], > 0."""
     start_heading_deg: float = 0.0
     """Heading at the start, counter-clockwise from world +x [deg]."""
     vehicle: TorpedoParams | None = None
@@ -184,6 +263,10 @@ class ReefAUVConfig:
     normalize_observation: bool = False
     """Divide each observation block by a fixed scale (:attr:`observation_scale`) so that
     every entry is of order one: the same state, in other units. ``False``: raw SI values."""
+    current_variation: CurrentVariation | Mapping[str, Any] | None = None
+    """The current's variation within an episode (:class:`CurrentVariation`, or a mapping of
+    its fields); None: constant. A task's own ``current_variation`` option takes its place
+    (:func:`task_variation`)."""
 
     counts: np.ndarray = field(init=False, repr=False)
     """(4,) int64 organisms per type (derived)."""
@@ -207,23 +290,14 @@ class ReefAUVConfig:
     failure_distance)`` as the reward kernel reads them (derived)."""
 
     def __post_init__(self) -> None:
-        if self.pyb_freq % self.ctrl_freq != 0 or self.pyb_freq <= 0 or self.ctrl_freq <= 0:
-            raise ValueError(
-                f"pyb_freq ({self.pyb_freq} Hz) must be a positive multiple of ctrl_freq "
-                f"({self.ctrl_freq} Hz)"
-            )
-        counts = np.broadcast_to(np.asarray(self.organisms_per_type, dtype=np.int64), (4,))
-        if np.any(counts < 0):
-            raise ValueError(f"organisms_per_type must be >= 0, got {self.organisms_per_type!r}")
-        if not (0.0 < self.detection_radius and 0.0 < self.failure_distance and self.max_steps > 0):
-            raise ValueError("detection_radius, failure_distance and max_steps must be > 0")
-        if len(self.area_bearings_deg) != 4:
-            raise ValueError("area_bearings_deg needs one bearing per type, 4 in all")
+        self._check_numbers()
+        counts = _organism_counts(self.organisms_per_type)
         if self.vehicle is not None and not isinstance(self.vehicle, TorpedoParams):
             raise TypeError(f"vehicle must be a TorpedoParams, got {type(self.vehicle).__name__}")
+        variation = CurrentVariation.from_option(self.current_variation)
         bearings = np.radians(np.asarray(self.area_bearings_deg, dtype=np.float64))
         centres = self.area_distance * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
-        per_type = 1.0 / np.repeat(np.maximum(counts, 1), 4)
+        per_type = 1.0 / np.repeat(counts, 4)
         scale = np.concatenate(
             [
                 np.full(2, 1.0 / self.failure_distance),
@@ -236,7 +310,8 @@ class ReefAUVConfig:
             ]
         )
         derived = {
-            "counts": counts.copy(),
+            "current_variation": variation,
+            "counts": counts,
             "observation_scale": scale.astype(np.float32),
             "area_centres": centres,
             "substeps": int(self.pyb_freq) // int(self.ctrl_freq),
@@ -264,6 +339,34 @@ class ReefAUVConfig:
         }
         for name, value in derived.items():
             object.__setattr__(self, name, value)
+
+    def _check_numbers(self) -> None:
+        """``ValueError`` naming the first bad number: frequencies and ``max_steps`` positive
+        integers (``pyb_freq`` a multiple of ``ctrl_freq``), every other number finite,
+        lengths positive, ``thrust_fraction`` in [0, 1]."""
+        ctrl = _positive_int("ctrl_freq", self.ctrl_freq, "Hz")
+        pyb = _positive_int("pyb_freq", self.pyb_freq, "Hz")
+        if pyb % ctrl != 0:
+            raise ValueError(f"pyb_freq ({pyb} Hz) must be a multiple of ctrl_freq ({ctrl} Hz)")
+        _positive_int("max_steps", self.max_steps, "steps")
+        owner = "ReefAUVConfig"
+        for name in _FINITE_FIELDS:
+            finite_number(owner, name, getattr(self, name), _FINITE_FIELDS[name])
+        if len(self.area_bearings_deg) != 4:
+            raise ValueError("area_bearings_deg needs one bearing per type, 4 in all")
+        for i, bearing in enumerate(self.area_bearings_deg):
+            finite_number(owner, f"area_bearings_deg[{i}]", bearing, "deg")
+        for name in ("detection_radius", "failure_distance", "altitude"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be > 0 [m], got {getattr(self, name)!r}")
+        for name in ("area_distance", "area_radius"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0 [m], got {getattr(self, name)!r}")
+        if not 0.0 <= self.thrust_fraction <= 1.0:
+            raise ValueError(
+                f"thrust_fraction must be in [0, 1] (a fraction of the maximum thrust), got "
+                f"{self.thrust_fraction!r}"
+            )
 
     @classmethod
     def from_kwargs(cls, kwargs: dict[str, Any], owner: str) -> ReefAUVConfig:
@@ -302,7 +405,7 @@ class ReefAUVConfig:
 # ----------------------------------------------------------------------------------------
 @njit(cache=True)
 def _observe(
-    x: float, y: float,
+    x: float, y: float, z: float,
     qx: float, qy: float, qz: float, qw: float,
     vx: float, vy: float,
     t: float,
@@ -313,6 +416,7 @@ def _observe(
     """Write one vehicle's observation (43,) into ``obs`` and run the detector.
 
     :param x: ``x, y``: position relative to the start [m] (world axes).
+    :param z: height above the seabed [m] (world z).
     :param qx: ``qx, qy, qz, qw``: body-to-world quaternion.
     :param vx: ``vx, vy``: horizontal velocity over ground, world frame [m/s].
     :param t: time since reset [s].
@@ -338,7 +442,7 @@ def _observe(
     obs[5] = vy
     obs[6] = t
     detect_into(
-        ox, oy, types, found, found_per_type, x, y, cos_h, sin_h, range_sq,
+        ox, oy, types, found, found_per_type, x, y, z, cos_h, sin_h, range_sq,
         obs[11:27], obs[27:43],
     )  # fmt: skip
     after = 0
@@ -377,7 +481,7 @@ def observe_vehicle(
     from PyBullet's tuples: (reward, terminated, failure code, found of interest, distance
     from the start [m])."""
     before, after, distance = _observe(
-        pos[0], pos[1], orn[0], orn[1], orn[2], orn[3], lin[0], lin[1], t,
+        pos[0], pos[1], pos[2], orn[0], orn[1], orn[2], orn[3], lin[0], lin[1], t,
         ox, oy, types, found, found_per_type, counts, denominator, mask, range_sq, obs,
     )  # fmt: skip
     reward, terminated, failure = _outcome(before, after, total, n_interest, distance, rp)

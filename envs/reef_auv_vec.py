@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 import pybullet
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from numba import njit
 from pybullet_utils.bullet_client import BulletClient
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from reef_sb3.envs.currents import CurrentProcess, CurrentVariation, start_current_process
 from reef_sb3.envs.organisms import TYPE_NAMES, OrganismFields
 from reef_sb3.envs.reef_auv_task import (
     ACTIONS,
@@ -35,6 +37,7 @@ from reef_sb3.envs.reef_auv_task import (
     check_task_contexts,
     episode_task,
     initial_context,
+    task_variation,
     validate_auv_context,
 )
 from reef_sb3.envs.torpedo import TorpedoFleet
@@ -91,8 +94,8 @@ def observe_fleet(
         i = index[j]
         s = state[j]
         before, after, dist = _observe(
-            s[0] - origins[i, 0], s[1] - origins[i, 1], s[3], s[4], s[5], s[6], s[7], s[8],
-            steps[i] / ctrl_freq, ox[i], oy[i], types, found[i], found_per_type[i], counts,
+            s[0] - origins[i, 0], s[1] - origins[i, 1], s[2], s[3], s[4], s[5], s[6], s[7],
+            s[8], steps[i] / ctrl_freq, ox[i], oy[i], types, found[i], found_per_type[i], counts,
             denominator, masks[i], range_sq, obs[i],
         )  # fmt: skip
         reward, term, failure = _outcome(before, after, totals[i], n_interest[i], dist, rp)
@@ -118,8 +121,9 @@ class ReefAUVVecEnv(VecEnv):
     truncations and infos (``found``, ``found_of_interest``, ``is_success``,
     ``failure_reason``, ``distance_from_start``, ``task`` where a task is named, and SB3's
     ``TimeLimit.truncated``), and the same draws: sub-env ``i`` seeded with ``s`` draws the
-    organisms and tasks of ``ReefAUVEnv.reset(seed=s)`` (its own generator,
-    ``gymnasium.utils.seeding.np_random(s)``, used in the same order).
+    organisms, tasks and time-varying currents of ``ReefAUVEnv.reset(seed=s)`` (its own
+    generator, ``gymnasium.utils.seeding.np_random(s)``, used in the same order). Stepping
+    before the first :meth:`reset` raises ``gymnasium.error.ResetNeeded``.
 
     Each vehicle is one body without collision shape (no contact), around its own start
     point (:attr:`origins`, tens of metres apart); observations are relative to it.
@@ -153,7 +157,8 @@ class ReefAUVVecEnv(VecEnv):
         ``ctrl_freq``, ``thrust_fraction``, ``vehicle=TorpedoParams(...)``, ...), checked
         as ``ReefAUVEnv`` checks them.
 
-    Per sub-env attributes for :meth:`get_attr`/:meth:`set_attr`: ``context`` ((7,) float32)
+    Per sub-env attributes for :meth:`get_attr`/:meth:`set_attr`: ``context`` ((7,) float32,
+    the present one: with a current variation, the current acting now), ``task_context``
     and ``np_random`` (get only); every other attribute of this object is shared.
     :meth:`env_method` calls ``set_context(context)`` and ``get_wrapper_attr(name)``.
     :meth:`set_options` takes ``{"context": c}`` (a vector or a Task) per sub-env, applied
@@ -203,7 +208,7 @@ class ReefAUVVecEnv(VecEnv):
             contexts = self._initial_contexts(n, context, current, organism_mask)
 
         self.organisms = OrganismFields(
-            n, cfg.counts, cfg.area_centres, cfg.area_radius, cfg.detection_radius
+            n, cfg.counts, cfg.area_centres, cfg.area_radius, cfg.detection_radius, cfg.altitude
         )
         spacing = _lane_spacing(cfg.failure_distance)
         columns = math.ceil(math.sqrt(n))
@@ -223,9 +228,13 @@ class ReefAUVVecEnv(VecEnv):
         )
 
         self._contexts = np.zeros((n, CONTEXT_DIM), dtype=np.float32)
+        self._task_contexts = np.zeros((n, CONTEXT_DIM), dtype=np.float32)
         self._masks = np.zeros((n, 4), dtype=bool)
         self._totals = np.zeros(n, dtype=np.int64)
         self._n_interest = np.zeros(n, dtype=np.int64)
+        self._variations: list[CurrentVariation | None] = [cfg.current_variation] * n
+        self._processes: list[CurrentProcess | None] = [None] * n
+        self._needs_reset = True
         for i, c in enumerate(contexts):
             self._set_context(i, c)
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -288,6 +297,7 @@ class ReefAUVVecEnv(VecEnv):
             if isinstance(entry, Task):  # a one-task set, as ReefAUV-v0's tasks=Task
                 contexts.append(_checked(validate_auv_context, entry.context, f"tasks[{i}]"))
                 samplers.append(resolve_tasks(entry, context_dim=CONTEXT_DIM))
+                _checked(check_task_contexts, samplers[-1], f"tasks[{i}]")
             else:
                 contexts.append(_checked(validate_auv_context, entry, f"tasks[{i}]"))
                 samplers.append(None)
@@ -296,20 +306,39 @@ class ReefAUVVecEnv(VecEnv):
     # --- contexts -------------------------------------------------------------------------
     @property
     def contexts(self) -> np.ndarray:
-        """(N, 7) float32 copy of every sub-env's context."""
+        """(N, 7) float32 copy of every sub-env's context now (``ReefAUVEnv.context``)."""
         return self._contexts.copy()
+
+    @property
+    def task_contexts(self) -> np.ndarray:
+        """(N, 7) float32 copy of every sub-env's task context (``ReefAUVEnv.task_context``)."""
+        return self._task_contexts.copy()
 
     def _set_context(self, i: int, context: Any) -> None:
         c = validate_auv_context(context)
-        self._contexts[i] = c
-        self.fleet.actuators[i, 4:7] = c[:3]
+        self._task_contexts[i] = c
         self._masks[i] = c[3:] > 0
         self._totals[i] = int(self.organisms.counts[self._masks[i]].sum())
         self._n_interest[i] = int(self._masks[i].sum())
+        self._update_current(i, carry=False)
+
+    def _update_current(self, i: int, carry: bool) -> None:
+        """Sub-env ``i``'s context now from its task's and its current process, and its
+        vehicle's current (carried with the water if ``carry``), as ``ReefAUVEnv``'s."""
+        context = self._contexts[i]
+        context[:] = self._task_contexts[i]
+        process = self._processes[i]
+        if process is not None:
+            context[:2] = process.current(*context[:2].tolist())
+        current = context[:3].tolist()
+        if carry:
+            self.fleet.change_current(i, current)
+        else:
+            self.fleet.actuators[i, 4:7] = current
 
     def set_context(self, context: Any, indices: VecEnvIndices = None) -> None:
-        """Set the context of the sub-envs ``indices`` (all by default); takes effect at once
-        (normally call it between episodes), as ``ReefAUVEnv.set_context``."""
+        """Set the task context of the sub-envs ``indices`` (all by default); takes effect at
+        once (normally call it between episodes), as ``ReefAUVEnv.set_context``."""
         for i in self._get_indices(indices):
             self._set_context(i, context)
 
@@ -344,6 +373,7 @@ class ReefAUVVecEnv(VecEnv):
             self._reset_one(i, self._seeds[i], self._options[i])
         self._reset_seeds()
         self._reset_options()
+        self._needs_reset = False
         self._ended[:] = False
         self._active = np.arange(self.num_envs)
         self.reset_infos = self._observe_reset(self._active)
@@ -355,6 +385,8 @@ class ReefAUVVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._client is None:
             raise RuntimeError("step() called on a closed ReefAUVVecEnv")
+        if self._needs_reset:
+            raise ResetNeeded("ReefAUVVecEnv.step_wait() called before reset(): call reset() first")
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         actions, self._actions = self._actions, None
@@ -366,6 +398,8 @@ class ReefAUVVecEnv(VecEnv):
             self.fleet.actuators[index, 2:4] = self._commands[actions[index]]
             state = self.fleet.advance(self.substeps, index)
             self._steps[index] += 1
+            if self._vary_currents(index):
+                state = self.fleet.state[index]
             self._observe(index, state, rewards, terminated, self._failures)
         truncated = ~terminated & (self._steps >= self.max_steps) & ~ended
         dones = terminated | truncated | ended
@@ -407,6 +441,8 @@ class ReefAUVVecEnv(VecEnv):
         idx = self._get_indices(indices)
         if attr_name == "context":
             return list(self._contexts[list(idx)].copy())
+        if attr_name == "task_context":
+            return list(self._task_contexts[list(idx)].copy())
         if attr_name == "np_random":
             return [self._rng(i) for i in idx]
         value = getattr(self, attr_name)
@@ -469,13 +505,30 @@ class ReefAUVVecEnv(VecEnv):
         if seed is not None:
             self._rngs[i], _ = seeding.np_random(seed)
         rng = self._rng(i)
-        context, task_name = episode_task(options, self._samplers[i], rng)
-        if context is not None:
-            self._set_context(i, context)
-        self._task_names[i] = task_name
+        task = episode_task(options, self._samplers[i], rng)
+        if task.options is not None:
+            self._variations[i] = task_variation(task.options, self.config.current_variation)
+        self._processes[i] = None
+        if task.context is not None:
+            self._set_context(i, task.context)
+        self._task_names[i] = task.name
         self.organisms.sample(i, rng)
+        self._processes[i] = start_current_process(self._variations[i], self.ctrl_freq, rng)
+        self._update_current(i, carry=False)
         self.fleet.reset(i, self.origins[i], self.config.start_heading)
         self._steps[i] = 0
+
+    def _vary_currents(self, index: np.ndarray) -> bool:
+        """Step the current processes of the sub-envs ``index`` that have one, carrying their
+        vehicles with the water (:attr:`fleet`'s ``state`` follows); whether any did."""
+        varied = False
+        for i in index.tolist():
+            process = self._processes[i]
+            if process is not None:
+                process.advance()
+                self._update_current(i, carry=True)
+                varied = True
+        return varied
 
     def _observe(
         self,
@@ -514,6 +567,7 @@ class ReefAUVVecEnv(VecEnv):
         failures = self._failures.tolist()
         totals = self._totals.tolist()
         names = self._task_names
+        processes = self._processes
         reasons = FAILURE_REASONS
         frozen = ended.tolist() if ended is not None else None
         infos: list[dict[str, Any]] = []
@@ -530,6 +584,8 @@ class ReefAUVVecEnv(VecEnv):
             }
             if names[i] is not None:
                 info["task"] = names[i]
+            if processes[i] is not None:
+                info["context"] = tuple(self._contexts[i].tolist())
             if truncated is not None:
                 info["TimeLimit.truncated"] = truncated[i]
             infos.append(info)

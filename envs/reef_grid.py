@@ -3,18 +3,19 @@ interest."""
 
 from __future__ import annotations
 
-import operator
 from collections.abc import Sequence
 from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from minigrid.core.grid import Grid
 from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Ball, Wall
 from minigrid.minigrid_env import MiniGridEnv
 
+from reef_sb3.envs.checks import discrete_action
 from reef_sb3.tasks import (
     GRID_COLOURS,
     GRID_CONTEXT_DIM,
@@ -189,6 +190,7 @@ class ReefGridEnv(MiniGridEnv):
     AGENT_START: ClassVar[tuple[int, int]] = (6, 6)
     AGENT_START_DIR: ClassVar[int] = 3
     N_ACTIONS: ClassVar[int] = 3
+    ACTION_NAMES: ClassVar[tuple[str, ...]] = ("left", "right", "forward")
     N_CHANNELS: ClassVar[int] = 1 + len(GRID_COLOURS)
 
     def __init__(
@@ -428,21 +430,13 @@ class ReefGridEnv(MiniGridEnv):
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """One step: 0 turn left, 1 turn right, 2 forward (see the class docstring).
 
-        :raises RuntimeError: before the first ``reset``.
-        :raises TypeError: an action that is not an integer (a bool, a float, a string).
-        :raises ValueError: an integer other than 0, 1, 2.
+        :raises gymnasium.error.ResetNeeded: before the first ``reset``.
+        :raises ValueError: an action that is not an integer in [0, 3) (a bool, a float, a
+            string, 3).
         """
         if not self._reset_done:
-            raise RuntimeError("ReefGrid: step() before reset(); call reset() first")
-        valid = "0 (left), 1 (right) or 2 (forward)"
-        if isinstance(action, bool | np.bool_):
-            raise TypeError(f"action must be the integer {valid}, got the bool {action!r}")
-        try:
-            a = operator.index(action)
-        except TypeError:
-            raise TypeError(f"action must be the integer {valid}, got {action!r}") from None
-        if a not in (0, 1, 2):
-            raise ValueError(f"action must be {valid}, got {action!r}")
+            raise ResetNeeded("ReefGridEnv.step() called before reset(): call reset() first")
+        a = discrete_action(action, self.ACTION_NAMES, "ReefGrid")
         self.step_count += 1
         reward, terminated, failure, found = 0.0, False, "", 0
         cells, pad, is_target = self._cells, self._pad, self._is_target

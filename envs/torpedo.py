@@ -94,6 +94,34 @@ def _place(
     act[10:13] = 0.0
 
 
+def _carry_with_water(
+    cid: int,
+    body: int,
+    act: np.ndarray,
+    current: Sequence[float],
+    lin: Sequence[float],
+    ang: Sequence[float],
+) -> tuple[float, float, float]:
+    """Change the water velocity in ``act`` (13,) to ``current`` (world frame [m/s]) between
+    two physics steps, carrying ``body`` (of PyBullet client ``cid``) with the water: its
+    velocity over ground ``lin`` (world [m/s]) and the velocity history in ``act`` change by
+    the current's change, its angular velocity ``ang`` (world [rad/s]) is kept; return the new
+    velocity over ground.
+
+    This is how a neutrally buoyant body meets a change of a spatially uniform flow: with the
+    pressure gradient that accelerates the water (Froude-Krylov force, rho V dc/dt = m dc/dt
+    for a body that weighs its displaced water) and the added-mass force m_a (dc/dt - dv/dt),
+    (m + m_a) dv_r/dt = F(v_r): the velocity through the water v_r, and so every load, is
+    not changed by the current's change (docs/design.md#time-varying-currents)."""
+    cx, cy, cz = current
+    old = act[4:10].tolist()
+    dx, dy, dz = cx - old[0], cy - old[1], cz - old[2]
+    velocity = (lin[0] + dx, lin[1] + dy, lin[2] + dz)
+    pybullet.resetBaseVelocity(body, velocity, ang, physicsClientId=cid)
+    act[4:10] = (cx, cy, cz, old[3] + dx, old[4] + dy, old[5] + dz)
+    return velocity
+
+
 class TorpedoAUV:
     """A torpedo AUV in a PyBullet world, stepped at ``pyb_freq`` with explicit loads.
 
@@ -140,6 +168,13 @@ class TorpedoAUV:
         """Set the water velocity, world frame [m/s], constant until changed. The loads see
         it at once; the vehicle starts moving with it at the next :meth:`reset`."""
         self.actuators[4:7] = (float(current[0]), float(current[1]), float(current[2]))
+
+    def change_current(self, current: Sequence[float]) -> None:
+        """Change the water velocity to ``current``, world frame [m/s], between physics steps,
+        carrying the vehicle with the water (:func:`_carry_with_water`): its motion through
+        the water goes on as before."""
+        lin, ang = pybullet.getBaseVelocity(self.body, self._cid)
+        _carry_with_water(self._cid, self.body, self.actuators, current, lin, ang)
 
     @property
     def current(self) -> tuple[float, float, float]:
@@ -292,6 +327,16 @@ class TorpedoFleet:
         if asleep:
             pybullet.stepSimulation(self._cid)
         self._asleep[:] = False
+
+    def change_current(self, i: int, current: Sequence[float]) -> None:
+        """Change vehicle ``i``'s water velocity to ``current``, world frame [m/s], between
+        physics steps, carrying it with the water as :meth:`TorpedoAUV.change_current` does;
+        its row of :attr:`state` follows."""
+        state = self.state[i]
+        velocities = state[7:13].tolist()
+        state[7:10] = _carry_with_water(
+            self._cid, self.bodies[i], self.actuators[i], current, velocities[:3], velocities[3:]
+        )
 
     def read(self, index: np.ndarray) -> np.ndarray:
         """Read the rigid-body states of the vehicles ``index`` (M,) from PyBullet into

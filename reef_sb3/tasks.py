@@ -3,7 +3,9 @@
 A *task* is a name plus a context vector ``c`` (1-D, float32). The envs read ``c`` at reset;
 :class:`reef_sb3.ContextObservation` appends it to the observation.
 
-- :class:`Task` -- one task: ``Task("north/red", [0, 0.5, 0, 1, 0, 0, 0])``.
+- :class:`Task` -- one task: ``Task("north/red", [0, 0.5, 0, 1, 0, 0, 0])``, optionally with
+  env options that come with it (``options={"current_variation": {...}}``, read by the env at
+  each episode of the task).
 - :class:`TaskSet` -- a finite set sampled uniformly per episode (the paper's train/test sets).
 - :class:`CurrentSampler` -- the continuous CMDP of the AUV task: currents drawn from ranges.
 - :func:`task_set` -- the built-in sets, stored as YAML in ``reef_sb3/task_sets/``.
@@ -20,6 +22,7 @@ YAML format of a task set (``TaskSet.from_yaml``)::
 
     name: reef_grid/train
     description: optional free text
+    options: {}          # optional: env options of every task (see Task.options)
     tasks:
       red:   [1, 0, 0, 0, 0, 0]
       green: [0, 0, 1, 0, 0, 0]
@@ -27,19 +30,22 @@ YAML format of a task set (``TaskSet.from_yaml``)::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from functools import cache, lru_cache
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Protocol, overload, runtime_checkable
 
 import numpy as np
 
 __all__ = [
     "AUV_CONTEXT_DIM",
+    "AUV_MAX_CURRENT",
+    "DYNAMIC_CURRENT_VARIATION",
     "GRID_COLOURS",
     "GRID_CONTEXT_DIM",
     "ORGANISM_TYPES",
@@ -68,8 +74,17 @@ AUV_CONTEXT_DIM = 7
 GRID_CONTEXT_DIM = 6
 """Length of the Minigrid context: one-hot/mask over :data:`GRID_COLOURS`."""
 
+AUV_MAX_CURRENT = 5.0
+"""Largest horizontal current component |c_x|, |c_y| [m/s] that ``ReefAUV-v0`` accepts (the
+vehicle makes about 1.8 m/s); ``reef_sb3.envs.reef_auv_task.MAX_CURRENT``."""
+
 DEFAULT_CURRENT = 0.5
 """Current magnitude of the paper's AUV task sets [m/s] (docs/design.md, "AUV task")."""
+
+DYNAMIC_CURRENT_VARIATION: Mapping[str, float] = MappingProxyType({"tau": 30.0, "sigma": 0.25})
+"""The current variation of ``reef_auv/dynamic`` (fields of
+``reef_sb3.envs.currents.CurrentVariation``): an Ornstein-Uhlenbeck deviation of each
+horizontal component around the task's mean, time constant 30 s, stationary std 0.25 m/s."""
 
 # Compass bearings [deg] of the directions a current flows *towards* (0 = north = +y,
 # 90 = east = +x, clockwise), as used by the AUV task sets.
@@ -144,18 +159,48 @@ def check_interest_mask(mask: np.ndarray, names: Sequence[str], what: str) -> No
 # --------------------------------------------------------------------------------------------
 # Task
 # --------------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
+def _frozen(value: Any) -> Any:
+    """A hashable stand-in for an option value: mappings as sorted item tuples, sequences
+    and arrays as tuples, anything else as it is."""
+    if isinstance(value, Mapping):
+        return tuple(sorted((str(k), _frozen(v)) for k, v in value.items()))
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _plain(value: Any) -> Any:
+    """An option value as plain YAML data: mappings as dicts, dataclasses as dicts of their
+    fields, tuples as lists."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Task:
-    """One task of a contextual MDP: a name and its context vector.
+    """One task of a contextual MDP: a name, its context vector, and env options.
 
     :param name: a readable, unique name within its set, e.g. ``"north/red"``.
     :param context: (d,) context vector; stored as a read-only float32 array. Must be finite.
+    :param options: env options that come with the task, ``{option name: value}`` (read-only
+        once made): the env applies them to every episode of this task, over its own
+        settings. ``ReefAUV-v0`` knows ``"current_variation"`` (a
+        ``reef_sb3.envs.currents.CurrentVariation``, a mapping of its fields, or None
+        for a constant current) and rejects any other name when it is built.
 
-    Tasks compare and hash by ``(name, context values)``, so they can be dict keys.
+    Tasks compare and hash by ``(name, context values, options)``, so they can be dict keys.
     """
 
     name: str
     context: np.ndarray
+    options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -163,14 +208,32 @@ class Task:
         arr = validate_context(self.context, None, name=f"task {self.name!r}")
         arr.flags.writeable = False
         object.__setattr__(self, "context", arr)
+        if not isinstance(self.options, Mapping) or not all(
+            isinstance(k, str) for k in self.options
+        ):
+            raise TypeError(
+                f"task {self.name!r}: options must be a mapping of option names, got "
+                f"{self.options!r}"
+            )
+        object.__setattr__(self, "options", MappingProxyType(dict(self.options)))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"name": self.name, "context": self.context, "options": dict(self.options)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:  # pickle, copy.deepcopy
+        context = np.array(state["context"], dtype=np.float32)
+        context.flags.writeable = False
+        object.__setattr__(self, "name", state["name"])
+        object.__setattr__(self, "context", context)
+        object.__setattr__(self, "options", MappingProxyType(dict(state.get("options", {}))))
 
     @property
     def context_dim(self) -> int:
         """Length of the context vector."""
         return int(self.context.shape[0])
 
-    def _key(self) -> tuple[str, tuple[float, ...]]:
-        return self.name, tuple(self.context.tolist())
+    def _key(self) -> tuple[str, tuple[float, ...], Any]:
+        return self.name, tuple(self.context.tolist()), _frozen(self.options)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Task):
@@ -181,7 +244,8 @@ class Task:
         return hash(self._key())
 
     def __repr__(self) -> str:
-        return f"Task({self.name!r}, {self.context.tolist()})"
+        options = f", options={dict(self.options)!r}" if self.options else ""
+        return f"Task({self.name!r}, {self.context.tolist()}{options})"
 
 
 @runtime_checkable
@@ -201,6 +265,8 @@ class TaskSet(Sequence[Task]):
     :param name: name of the set, e.g. ``"reef_grid/train"``.
     :param tasks: a sequence of :class:`Task`, or a mapping ``{task_name: context_list}``.
     :param description: optional free text (kept from YAML files).
+    :param options: env options of every task (:attr:`Task.options`), under each task's own
+        (a task's own value of an option wins).
     :raises ValueError: empty, duplicate task names, or contexts of different lengths.
 
     ``sample(rng)`` draws uniformly (what multi-task training uses). Index by position
@@ -212,11 +278,14 @@ class TaskSet(Sequence[Task]):
         name: str,
         tasks: Sequence[Task] | Mapping[str, Sequence[float]],
         description: str = "",
+        options: Mapping[str, Any] | None = None,
     ) -> None:
         if isinstance(tasks, Mapping):
             task_list = [Task(str(k), v) for k, v in tasks.items()]
         else:
             task_list = [t if isinstance(t, Task) else Task(*t) for t in tasks]
+        if options:
+            task_list = [Task(t.name, t.context, {**options, **t.options}) for t in task_list]
         if not task_list:
             raise ValueError(f"task set {name!r} is empty: give at least one task")
         names = [t.name for t in task_list]
@@ -289,21 +358,36 @@ class TaskSet(Sequence[Task]):
 
     # -- (de)serialisation ----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The YAML-ready form ``{"name", "description", "tasks": {name: [floats]}}``."""
+        """The YAML-ready form ``{"name", "description", "options", "tasks": {name:
+        [floats]}}`` (``options`` only where the tasks have some).
+
+        :raises ValueError: the tasks have different options (the format has one block per
+            set).
+        """
         out: dict[str, Any] = {"name": self.name}
         if self.description:
             out["description"] = self.description
+        options = {_frozen(t.options) for t in self._tasks}
+        if len(options) > 1:
+            raise ValueError(
+                f"task set {self.name!r}: its tasks have different options, but a task-set "
+                "file holds one options block for all its tasks"
+            )
+        if self._tasks[0].options:
+            out["options"] = _plain(self._tasks[0].options)
         out["tasks"] = {t.name: [float(x) for x in t.context.tolist()] for t in self._tasks}
         return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], default_name: str = "custom") -> TaskSet:
-        """Build from ``{"name": ..., "tasks": {name: context}}`` or a bare ``{name: context}``."""
+        """Build from ``{"name": ..., "options": {...}, "tasks": {name: context}}`` (name,
+        description and options optional) or a bare ``{name: context}``."""
         if "tasks" in data:
             return cls(
                 str(data.get("name", default_name)),
                 data["tasks"] or {},
                 description=str(data.get("description", "")),
+                options=data.get("options") or None,
             )
         return cls(default_name, data)
 
@@ -380,7 +464,9 @@ class CurrentSampler:
     Each :meth:`sample` draws, in this order, a current bearing uniform in ``direction_deg``,
     a magnitude uniform in ``magnitude``, and one entry of ``organisms`` uniformly.
 
-    :param magnitude: current speed [m/s], a number (fixed) or a ``(low, high)`` range.
+    :param magnitude: current speed [m/s], a number (fixed) or a ``(low, high)`` range,
+        within [0, :data:`AUV_MAX_CURRENT`] (so that every direction gives a current the env
+        takes).
     :param direction_deg: compass bearing the current flows *towards* [deg] (0 = north = +y,
         90 = east = +x, clockwise), a number or a ``(low, high)`` range.
     :param organisms: the organism-of-interest part of the context. A string (``"red"``,
@@ -402,6 +488,11 @@ class CurrentSampler:
         self.magnitude = _as_range(magnitude, "magnitude")
         if self.magnitude[0] < 0.0:
             raise ValueError(f"magnitude must be >= 0 m/s, got {self.magnitude}")
+        if self.magnitude[1] > AUV_MAX_CURRENT:
+            raise ValueError(
+                f"magnitude must be <= {AUV_MAX_CURRENT} m/s, the largest horizontal current "
+                f"component ReefAUV-v0 takes, got {self.magnitude}"
+            )
         self.direction_deg = _as_range(direction_deg, "direction_deg")
         if isinstance(organisms, str) or (
             len(organisms) > 0 and all(isinstance(x, int | float) for x in organisms)
@@ -433,25 +524,31 @@ class CurrentSampler:
 # Built-in task sets
 # --------------------------------------------------------------------------------------------
 def auv_task_set(split: str = "train", magnitude: float = DEFAULT_CURRENT) -> TaskSet:
-    """The paper's AUV task sets, generated for any current ``magnitude`` [m/s].
+    """The paper's AUV task sets, generated for any current ``magnitude`` [m/s], and ours.
 
     - ``"train"`` (20): currents {north, east, south, west, none} x one type of interest;
     - ``"test"`` (17): currents {north_east, south_east, north_west, south_west} x one type,
-      plus no current with all four types (``"none/all"``).
+      plus no current with all four types (``"none/all"``);
+    - ``"dynamic"`` (20, ours): the train tasks, names and mean currents, with the current
+      varying within each episode (option ``current_variation`` =
+      :data:`DYNAMIC_CURRENT_VARIATION`).
 
     Names are ``"<current>/<type>"``; N = +y, E = +x. ``task_set("reef_auv/train")`` reads the
-    YAML copy of ``auv_task_set("train")`` shipped with the package.
+    YAML copy of ``auv_task_set("train")`` shipped with the package (likewise the others).
     """
-    if split == "train":
+    options: dict[str, Any] = {}
+    if split in ("train", "dynamic"):
         currents = ["north", "east", "south", "west", "none"]
         organisms: list[str] = list(ORGANISM_TYPES)
         extra: list[tuple[str, str]] = []
+        if split == "dynamic":
+            options = {"current_variation": dict(DYNAMIC_CURRENT_VARIATION)}
     elif split == "test":
         currents = ["north_east", "south_east", "north_west", "south_west"]
         organisms = list(ORGANISM_TYPES)
         extra = [("none", "all")]
     else:
-        raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        raise ValueError(f"split must be 'train', 'test' or 'dynamic', got {split!r}")
     pairs = [(c, o) for c in currents for o in organisms] + extra
     tasks = []
     for cur, org in pairs:
@@ -460,7 +557,7 @@ def auv_task_set(split: str = "train", magnitude: float = DEFAULT_CURRENT) -> Ta
         else:
             vec = current_vector(magnitude, _BEARINGS[cur])
         mask, _ = _organism_mask(org)
-        tasks.append(Task(f"{cur}/{org}", np.concatenate([vec, mask])))
+        tasks.append(Task(f"{cur}/{org}", np.concatenate([vec, mask]), options))
     return TaskSet(f"reef_auv/{split}", tasks)
 
 

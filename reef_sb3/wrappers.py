@@ -77,8 +77,9 @@ class ContextObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     The context is read from ``env.unwrapped.context`` at *every* observation, so it follows
     the per-episode task changes that the env makes at reset (``tasks=`` or
-    ``options["context"]``). Its bounds come from ``env.unwrapped.context_space`` (a
-    ``Box``) when the env has one, else ``(-inf, inf)``.
+    ``options["context"]``) and a context that changes within the episode (``ReefAUV-v0``
+    with a ``current_variation``: the current acting now). Its bounds come from
+    ``env.unwrapped.context_space`` (a ``Box``) when the env has one, else ``(-inf, inf)``.
 
     Shapes, with ``o`` the env's observation and ``d`` the context length
     (7 for ``ReefAUV-v0``, 6 for ``ReefGrid-*``):
@@ -152,8 +153,10 @@ class VecContextObservation(VecEnvWrapper):
 
     The contexts are read with ``venv.get_attr("context")`` (one (d,) vector per sub-env)
     before each step and after it: an episode's ``info["terminal_observation"]`` carries the
-    context of the episode that ended, the observation returned (the new episode's first,
-    after an automatic reset) the context now. The bounds come from
+    context of the episode that ended (the one its env reports in ``info["context"]`` at its
+    last step where it reports one, as ``ReefAUV-v0`` does when its current varies within the
+    episode; else the one before the step), the observation returned (the new episode's
+    first, after an automatic reset) the context now. The bounds come from
     ``venv.get_attr("context_space")`` where the sub-envs have one.
 
     Wrap the bare sub-envs: ``VecContextObservation(DummyVecEnv([...gym.make(...)]))`` gives
@@ -198,6 +201,12 @@ class VecContextObservation(VecEnvWrapper):
             )
         return contexts
 
+    def _terminal_context(self, info: dict[str, Any], before: np.ndarray) -> np.ndarray:
+        """(d,) float32: the context an ended episode's terminal observation shows."""
+        if self.hide_context or "context" not in info:
+            return before.copy()
+        return np.asarray(info["context"], dtype=np.float32)
+
     def reset(self) -> VecEnvObs:
         return _join(self.venv.reset(), self.contexts(), self.as_dict)
 
@@ -211,5 +220,7 @@ class VecContextObservation(VecEnvWrapper):
         for i, info in enumerate(infos):
             terminal = info.get("terminal_observation")
             if terminal is not None:
-                info["terminal_observation"] = _join(terminal, before[i].copy(), self.as_dict)
+                info["terminal_observation"] = _join(
+                    terminal, self._terminal_context(info, before[i]), self.as_dict
+                )
         return _join(obs, self.contexts(), self.as_dict), rewards, dones, infos

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from gymnasium.error import ResetNeeded
 
 from reef_sb3 import DDQN, ContextObservation
 from reef_sb3.envs.reef_grid import ReefGridEnv
@@ -83,17 +84,18 @@ API_CASES = [
     ("grid no colour of interest", lambda t: ReefGridEnv(context=[0] * 6), ValueError,
      "no colour of interest"),
     ("grid unknown layout", lambda t: ReefGridEnv(layout="maze"), ValueError, "layout"),
-    ("grid step before reset", lambda t: ReefGridEnv().step(0), RuntimeError,
-     r"step\(\) before reset\(\)"),
-    ("grid bool action", lambda t: grid_after_reset().step(True), TypeError, "got the bool"),
-    ("grid float action", lambda t: grid_after_reset().step(2.5), TypeError,
-     "must be the integer .*got 2.5"),
-    ("grid numpy float action", lambda t: grid_after_reset().step(np.float32(1.9)), TypeError,
-     "must be the integer"),
-    ("grid string action", lambda t: grid_after_reset().step("2"), TypeError,
-     "must be the integer .*got '2'"),
+    ("grid step before reset", lambda t: ReefGridEnv().step(0), ResetNeeded,
+     r"step\(\) called before reset\(\)"),
+    ("grid bool action", lambda t: grid_after_reset().step(True), ValueError,
+     r"a bool is not an action; ReefGrid takes an integer in \[0, 3\) \(0 left, 1 right"),
+    ("grid float action", lambda t: grid_after_reset().step(2.5), ValueError,
+     r"invalid action 2.5: not an integer \(float\)"),
+    ("grid numpy float action", lambda t: grid_after_reset().step(np.float32(1.9)), ValueError,
+     r"not an integer \(float32\)"),
+    ("grid string action", lambda t: grid_after_reset().step("2"), ValueError,
+     r"invalid action '2': not an integer \(str\)"),
     ("grid action out of range", lambda t: grid_after_reset().step(3), ValueError,
-     "must be 0 \\(left\\), 1 \\(right\\) or 2 \\(forward\\), got 3"),
+     r"invalid action 3: out of range; ReefGrid takes .*2 forward"),
     ("grid unknown reset option", lambda t: ReefGridEnv().reset(options={"contxt": RED}),
      ValueError, r"unknown reset option\(s\) \['contxt'\]"),
     # DDQN: values SB3's DQN would take silently

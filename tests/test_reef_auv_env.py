@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -12,7 +16,7 @@ import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3 import ReefAUVVecEnv
 from reef_sb3.envs import ReefAUVEnv
 from reef_sb3.envs.reef_auv import MAX_CURRENT, MAX_VERTICAL_CURRENT
-from reef_sb3.tasks import Task, TaskSet, task_set
+from reef_sb3.tasks import CurrentSampler, Task, TaskSet, task_set
 
 FORWARD, RIGHT, LEFT, BACKWARD, NO_OP = range(5)
 RED_ONLY = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -259,6 +263,166 @@ def test_actions_outside_the_space_are_rejected(action):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="invalid action"):
         env.step(action)
+    env.close()
+
+
+def step_reset(action: Any) -> None:
+    """Step a freshly reset env with ``action``."""
+    env = ReefAUVEnv()
+    try:
+        env.reset(seed=0)
+        env.step(action)
+    finally:
+        env.close()
+
+
+def step_unreset(make: Callable[[], Any], action: Any) -> None:
+    """Step a new env (single or batched) that was never reset."""
+    env = make()
+    try:
+        env.step(action)
+    finally:
+        env.close()
+
+
+FAST = TaskSet("fast", [Task("none/red", RED_ONLY), Task("fast/red", (9.0, 0, 0, 1, 0, 0, 0))])
+
+# (what is called, the error, its message): the bad-input campaign, one row per case.
+BAD_INPUT: dict[str, tuple[Callable[[], Any], type[Exception], str]] = {
+    "bool action": (lambda: step_reset(True), ValueError, "True: a bool is not an action"),
+    "numpy bool action": (lambda: step_reset(np.True_), ValueError, "a bool is not an action"),
+    "float action": (lambda: step_reset(2.5), ValueError, r"2.5: not an integer \(float\)"),
+    "str action": (lambda: step_reset("2"), ValueError, r"'2': not an integer \(str\)"),
+    "float32 action": (
+        lambda: step_reset(np.float32(1.9)),
+        ValueError,
+        r"not an integer \(float32\)",
+    ),
+    "action out of range": (lambda: step_reset(5), ValueError, r"5: out of range.*\[0, 5\)"),
+    "step before reset": (
+        lambda: step_unreset(ReefAUVEnv, 0),
+        ResetNeeded,
+        r"ReefAUVEnv.step\(\) called before reset\(\)",
+    ),
+    "batched step before reset": (
+        lambda: step_unreset(lambda: ReefAUVVecEnv(2), np.zeros(2, dtype=np.int64)),
+        ResetNeeded,
+        r"step_wait\(\) called before reset\(\)",
+    ),
+    "ctrl_freq 0": (
+        lambda: ReefAUVEnv(ctrl_freq=0),
+        ValueError,
+        r"ctrl_freq must be a positive integer \[Hz\], got 0",
+    ),
+    "ctrl_freq negative": (lambda: ReefAUVEnv(ctrl_freq=-2), ValueError, "got -2"),
+    "ctrl_freq not an integer": (lambda: ReefAUVEnv(ctrl_freq=2.5), ValueError, "got 2.5"),
+    "pyb_freq 0": (lambda: ReefAUVEnv(pyb_freq=0), ValueError, "pyb_freq must be a positive"),
+    "pyb_freq negative": (lambda: ReefAUVEnv(pyb_freq=-20), ValueError, "got -20"),
+    "pyb_freq not a multiple": (
+        lambda: ReefAUVEnv(pyb_freq=25),
+        ValueError,
+        r"pyb_freq \(25 Hz\) must be a multiple of ctrl_freq \(2 Hz\)",
+    ),
+    "batched ctrl_freq 0": (lambda: ReefAUVVecEnv(2, ctrl_freq=0), ValueError, "ctrl_freq"),
+    "max_steps 0": (lambda: ReefAUVEnv(max_steps=0), ValueError, "max_steps must be a positive"),
+    "no organisms": (
+        lambda: ReefAUVEnv(organisms_per_type=0),
+        ValueError,
+        r"organisms_per_type must be one integer >= 1 or four of them .* got 0",
+    ),
+    "a type without organisms": (
+        lambda: ReefAUVVecEnv(2, organisms_per_type=(3, 0, 3, 3)),
+        ValueError,
+        "organisms_per_type must be one integer >= 1",
+    ),
+    "fractional organisms": (
+        lambda: ReefAUVEnv(organisms_per_type=2.5),
+        ValueError,
+        "organisms_per_type",
+    ),
+    "NaN reward": (
+        lambda: ReefAUVEnv(reward_new=float("nan")),
+        ValueError,
+        "reward_new must be a finite number, got nan",
+    ),
+    "infinite success reward": (
+        lambda: ReefAUVVecEnv(2, reward_success=float("inf")),
+        ValueError,
+        "reward_success must be a finite number",
+    ),
+    "NaN step penalty": (
+        lambda: ReefAUVEnv(step_penalty=float("nan")),
+        ValueError,
+        "step_penalty must be a finite number",
+    ),
+    "thrust above 1": (
+        lambda: ReefAUVEnv(thrust_fraction=1.5),
+        ValueError,
+        r"thrust_fraction must be in \[0, 1\].*got 1.5",
+    ),
+    "negative thrust": (
+        lambda: ReefAUVVecEnv(2, thrust_fraction=-0.1),
+        ValueError,
+        r"thrust_fraction must be in \[0, 1\]",
+    ),
+    "altitude below the seabed": (
+        lambda: ReefAUVEnv(altitude=-40.0),
+        ValueError,
+        r"altitude must be > 0 \[m\], got -40.0",
+    ),
+    "NaN detection radius": (
+        lambda: ReefAUVEnv(detection_radius=float("nan")),
+        ValueError,
+        r"detection_radius must be a finite number \[m\]",
+    ),
+    "bad task set, at construction": (
+        lambda: ReefAUVEnv(tasks=FAST),
+        ValueError,
+        r"task 'fast/red': context current .* exceeds \+-5.0 m/s",
+    ),
+    "bad task set, batched, at construction": (
+        lambda: ReefAUVVecEnv(2, tasks=FAST),
+        ValueError,
+        r"task 'fast/red'.*exceeds",
+    ),
+    "sampler magnitude beyond the env's": (
+        lambda: CurrentSampler(magnitude=(0.0, 6.0)),
+        ValueError,
+        r"magnitude must be <= 5.0 m/s, the largest horizontal current component",
+    ),
+    "fixed sampler magnitude beyond the env's": (
+        lambda: CurrentSampler(magnitude=7.5),
+        ValueError,
+        r"magnitude must be <= 5.0 m/s",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUT))
+def test_bad_input_raises_one_clear_error(case):
+    call, error, message = BAD_INPUT[case]
+    with pytest.raises(error, match=message):
+        call()
+
+
+def test_detection_uses_the_3d_distance_to_the_seabed():
+    """From the set altitude the detector sees the seabed disc of radius d_max; a vehicle
+    far above or below the seabed sees nothing."""
+    env = small_env(counts=(1, 1, 1, 1))
+    heading_east = (0.0, 0.0, 0.0, 1.0)
+    body, client = env.vehicle.body, env._client
+    height = env.vehicle.raw_state()[0][2]
+    inside = np.sqrt(2.0**2 + 2.0**2 - height**2) - 0.01  # the footprint at this height
+    env.organisms.place([(inside, 0.0), (inside + 0.02, 0.0), (50, 50), (50, 50)])
+    seen = env.organisms.detect((0.0, 0.0, height), 0.0)[0]
+    assert seen[0] == 1 and seen[4:].sum() == 0  # red (front-right) seen, blue just outside
+    env.organisms.place([(0.5, 0.0), (50, 50), (50, 50), (50, 50)])
+    client.resetBasePositionAndOrientation(body, (0.0, 0.0, -40.0), heading_east)
+    _, reward, terminated, _, info = env.step(NO_OP)
+    assert info["found"]["red"] == 0 and reward == pytest.approx(-0.1) and not terminated
+    client.resetBasePositionAndOrientation(body, (0.0, 0.0, 2.0), heading_east)
+    _, reward, terminated, _, info = env.step(NO_OP)
+    assert info["found"]["red"] == 1  # back at its altitude it finds it
     env.close()
 
 

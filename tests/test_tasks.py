@@ -24,13 +24,14 @@ from reef_sb3.tasks import (
 )
 
 BUILTIN = ["reef_auv/train", "reef_auv/test", "reef_grid/train", "reef_grid/test"]
+DYNAMIC = "reef_auv/dynamic"  # ours: tested in test_currents.py
 
 
 # ------------------------------------------------------------------------------------------
 # Built-in task sets: exactly docs/design.md's
 # ------------------------------------------------------------------------------------------
 def test_builtin_names_are_listed():
-    assert sorted(available_task_sets()) == sorted(BUILTIN)
+    assert sorted(available_task_sets()) == sorted([*BUILTIN, DYNAMIC])
 
 
 @pytest.mark.parametrize(

@@ -438,8 +438,9 @@ class MultiTaskEvaluator:
         return out
 
     def make_env(self, task: Task) -> gym.Env:
-        """The eval env of one task: ``Monitor(wrapper(gym.make(env_id, context=...)))``."""
-        env = gym.make(self.env_id, context=task.context, **self.env_kwargs)
+        """The eval env of one task: ``Monitor(wrapper(gym.make(env_id, tasks=task)))`` (the
+        task's context and its env options, e.g. a time-varying current)."""
+        env = gym.make(self.env_id, context=task.context, tasks=task, **self.env_kwargs)
         if self.wrapper is not None:
             env = self.wrapper(env, **self.wrapper_kwargs)
         return Monitor(env)
