@@ -15,15 +15,15 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt torch==2.13.0 -e '.[tests]'
 	touch $(STAMP)
 
-QUICK  := -f $(OUT)/logs -tb $(OUT)/tb --seed 0 --verbose 0
+QUICK  := -f $(OUT)/logs -tb $(OUT)/tb --seed 0 --verbose 0 -P  # -P: a progress bar with an ETA
 
 # The main job on an embedded default: cDDQN and the MoE on the fixed grid (zoo_configs/quick),
 # then both policies' per-task returns on the train and test tasks (about 3 minutes, 2 cores).
 run: install
 	$(PY) -m reef_sb3.train --algo ddqn --env ReefGrid-Fixed-v0 -conf zoo_configs/quick/ddqn.yml $(QUICK)
 	$(PY) -m reef_sb3.train --algo moe --env ReefGrid-Fixed-v0 -conf zoo_configs/quick/moe.yml $(QUICK)
-	$(PY) -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
-	$(PY) -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 -f $(OUT)/logs -n 5
+	$(PY) -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f $(OUT)/logs --episodes-per-task 5
+	$(PY) -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 -f $(OUT)/logs --episodes-per-task 5
 
 # The README's figures: the quick fixed-grid experiment (about 4 minutes on 2 cores), its report
 # (5,000 bootstrap repetitions), copied to docs/figures/.

@@ -44,7 +44,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3 import DDQN, ContextObservation
 from reef_sb3.evaluation import MultiTaskEvaluator
-from reef_sb3.experiments.specs import CONFIG_DIR
+from reef_sb3.zoo_configs import CONFIG_DIR
 
 KEYS = (
     "learning_rate", "learning_starts", "batch_size", "gamma", "train_freq",

@@ -51,10 +51,11 @@ import reef_sb3  # noqa: F401  (registers the envs)
 from reef_sb3.evaluation.results import RunResults, load_results, save_results
 from reef_sb3.experiments.report import Estimate, iqm_curves
 from reef_sb3.moe.training import compare_sequential_batched
+from reef_sb3.zoo_configs import CONFIG_DIR
 
 ENV_ID = "ReefGrid-Fixed-v0"
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = ROOT / "zoo_configs" / "quick" / "moe.yml"
+DEFAULT_CONFIG = CONFIG_DIR / "quick" / "moe.yml"
 DEFAULT_OUT = ROOT / "docs" / "results" / "batched_experts"
 TEST_TASKS = "reef_grid/test"
 PATHS: tuple[str, ...] = ("sequential", "batched")

@@ -59,9 +59,9 @@ from reef_sb3 import (
 from reef_sb3.deploy import OnboardPolicy, export_policy
 from reef_sb3.deploy.run import load_run
 from reef_sb3.tasks import task_set
+from reef_sb3.zoo_configs import CONFIG_DIR
 
 ENV_ID = "ReefAUV-v0"
-ROOT = Path(__file__).resolve().parent.parent
 GOAL_US = 20.0
 """cDDQN's goal: p50 latency of one action with onnxruntime on one thread [us]."""
 RAM_ACTIONS = 200
@@ -110,7 +110,7 @@ for row in obs:
 def zoo_entry(algo: str) -> dict[str, Any]:
     """The ``ReefAUV-v0`` entry of ``zoo_configs/<algo>.yml``, with its ``policy_kwargs``
     string (rl_zoo3's ``"dict(...)"``) read as literals."""
-    with open(ROOT / "zoo_configs" / f"{algo}.yml", encoding="utf-8") as fh:
+    with open(CONFIG_DIR / f"{algo}.yml", encoding="utf-8") as fh:
         entry = dict(yaml.safe_load(fh)[ENV_ID])
     call = ast.parse(entry["policy_kwargs"], mode="eval").body
     if not (isinstance(call, ast.Call) and getattr(call.func, "id", None) == "dict"):

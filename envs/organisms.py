@@ -23,8 +23,10 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-TYPE_NAMES: tuple[str, ...] = ("red", "blue", "green", "black")
-"""Organism types, in the order of the context's organism mask c_o and of ``p``."""
+from reef_sb3.tasks import ORGANISM_TYPES as TYPE_NAMES  # noqa: F401  (used by the AUV envs)
+
+# TYPE_NAMES: the organism types (reef_sb3.tasks.ORGANISM_TYPES), in the order of the context's
+# organism mask c_o and of p.
 
 QUADRANT_NAMES: tuple[str, ...] = ("front_right", "front_left", "back_right", "back_left")
 """Body-frame quadrants of the detector: front is body x >= 0, left is body y > 0."""

@@ -20,12 +20,13 @@ from numba import njit
 from reef_sb3.envs.currents import CurrentVariation, finite_number
 from reef_sb3.envs.organisms import TYPE_NAMES, detect_into
 from reef_sb3.envs.torpedo_params import TorpedoParams
+from reef_sb3.tasks import AUV_CONTEXT_DIM as CONTEXT_DIM
 from reef_sb3.tasks import AUV_MAX_CURRENT as MAX_CURRENT
 from reef_sb3.tasks import Task, TaskSet, check_interest_mask, validate_context
 
-CONTEXT_DIM = 7
-"""Context ``c = (c_c, c_o)``: water current (3, world frame, m/s), organism-type mask (4).
-``MAX_CURRENT`` (5 m/s, :data:`reef_sb3.tasks.AUV_MAX_CURRENT`) bounds |c_x| and |c_y|."""
+# CONTEXT_DIM (7, reef_sb3.tasks.AUV_CONTEXT_DIM): context c = (c_c, c_o), the water current
+# (3, world frame, m/s) and the organism-type mask (4). MAX_CURRENT (5 m/s,
+# reef_sb3.tasks.AUV_MAX_CURRENT) bounds |c_x| and |c_y|.
 MAX_VERTICAL_CURRENT = 0.5
 """Largest accepted vertical current |c_z| [m/s]. The depth keeping's heave force (60 N at
 most) meets the heave drag of the held vehicle at 0.56 m/s; beyond that the current carries

@@ -53,12 +53,14 @@ __all__ = [
     "Task",
     "TaskSampler",
     "TaskSet",
+    "as_task_set",
     "auv_task_set",
     "available_task_sets",
     "check_finite",
     "grid_task_set",
     "resolve_tasks",
     "task_set",
+    "test_set_for",
     "validate_context",
 ]
 
@@ -642,6 +644,73 @@ def _check_dim(task: Task, context_dim: int) -> None:
             f"task {task.name!r} has a context of length {task.context_dim}, "
             f"but the env expects length {context_dim}"
         )
+
+
+def as_task_set(tasks: Any, name: str = "custom", what: str = "tasks") -> TaskSet:
+    """The one converter of "anything finite" to a :class:`TaskSet`: a TaskSet (as it is), a
+    built-in set's name, the path of a task-set YAML file, a :class:`Task`, a mapping
+    (:meth:`TaskSet.from_dict`, ``name`` the default name) or a list of tasks.
+
+    :param name: the set's name when ``tasks`` gives none (a mapping, a list).
+    :param what: what ``tasks`` is, for the messages (e.g. ``"train_tasks"``).
+    :raises ValueError: an unknown set name or missing file (with the valid names), an empty
+        set, tasks of different context lengths.
+    :raises TypeError: anything else, e.g. a sampler such as :class:`CurrentSampler` (it has
+        no finite list of tasks to train one expert each or to evaluate one by one).
+    """
+    if isinstance(tasks, TaskSet):
+        return tasks
+    if isinstance(tasks, str | os.PathLike):
+        text = os.fspath(tasks)
+        if text in available_task_sets():
+            return task_set(text)
+        if os.path.isfile(text):
+            return TaskSet.from_yaml(text)
+        raise ValueError(
+            f"unknown task set {text!r} for {what}; valid names: {available_task_sets()} "
+            "(or a path to a YAML file)"
+        )
+    if isinstance(tasks, Task):
+        return TaskSet(tasks.name, [tasks])
+    if isinstance(tasks, Mapping):
+        return TaskSet.from_dict(tasks, default_name=name)
+    if isinstance(tasks, Sequence):
+        return TaskSet(name, list(tasks))
+    raise TypeError(
+        f"{what} must be a finite task set (a name, a YAML path, a TaskSet, a Task, a list of "
+        f"Task or a mapping); got {type(tasks).__name__}. Samplers such as CurrentSampler have "
+        "no finite list of tasks: build a TaskSet of the contexts instead."
+    )
+
+
+def test_set_for(train: TaskSet, source: Any = None) -> TaskSet | None:
+    """The one train -> test set mapper: the held-out set that goes with a training set, or
+    None.
+
+    ``<group>/train`` -> ``<group>/test`` among the built-in sets (also when ``train`` has the
+    contexts of a built-in ``*/train`` set, to within 1e-6 per entry); for a YAML file
+    ``.../train.yaml`` or ``..._train.yaml`` (``source``), the sibling file with ``train``
+    replaced by ``test``.
+    """
+    builtins = available_task_sets()
+    names = [train.name]
+    names += [
+        n
+        for n in builtins
+        if n.endswith("/train")
+        and len(task_set(n)) == len(train)
+        and np.allclose(task_set(n).contexts, train.contexts, atol=1e-6)
+    ]
+    for name in names:
+        if name.endswith("/train") and f"{name[: -len('train')]}test" in builtins:
+            return task_set(f"{name[: -len('train')]}test")
+    if isinstance(source, str | os.PathLike) and os.path.isfile(source):
+        path = Path(source)
+        if "train" in path.stem:
+            sibling = path.with_name(path.stem.replace("train", "test") + path.suffix)
+            if sibling.is_file():
+                return TaskSet.from_yaml(sibling)
+    return None
 
 
 def resolve_tasks(tasks: Any, context_dim: int) -> TaskSampler | None:

@@ -184,7 +184,7 @@ def test_same_seed_gives_the_same_episodes_every_call():
 def test_evaluator_rejects_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="must not set 'tasks'"):
         MultiTaskEvaluator("ReefGrid-Fixed-v0", TRAIN, env_kwargs={"tasks": TRAIN})
-    with pytest.raises(ValueError, match="unknown train task set"):
+    with pytest.raises(ValueError, match="unknown task set .reef_grid/nope. for train_tasks"):
         MultiTaskEvaluator("ReefGrid-Fixed-v0", "reef_grid/nope")
     clash = [Task("a/b", [1, 0, 0, 0, 0, 0]), Task("a-b", [0, 0, 1, 0, 0, 0])]
     with pytest.raises(ValueError, match="collide"):

@@ -18,24 +18,31 @@ TRAINED_AT_LEAST = 200.0
 measured 520 for this seed after 50k steps (about 260-520 over seeds 0-2)."""
 
 
+NOT_MODEL_KEYS = ("n_timesteps", "policy", "policy_kwargs", "env_wrapper", "env_kwargs", "callback")
+"""rl_zoo3 config keys that are not keyword arguments of the model."""
+
+
+def quick_config() -> tuple[dict, dict, int]:
+    """``zoo_configs/quick/ddqn.yml``'s fixed-grid entry (what ``make run`` trains): the
+    model's keyword arguments, its ``policy_kwargs`` and its budget."""
+    import yaml
+
+    from reef_sb3.zoo_configs import CONFIG_DIR
+
+    config = yaml.safe_load((CONFIG_DIR / "quick" / "ddqn.yml").read_text())["ReefGrid-Fixed-v0"]
+    assert config["env_wrapper"] == "reef_sb3.ContextObservation"
+    hyperparams = {k: v for k, v in config.items() if k not in NOT_MODEL_KEYS}
+    policy_kwargs = eval(config["policy_kwargs"], {"dict": dict})  # "dict(net_arch=[...])"
+    return hyperparams, policy_kwargs, int(config["n_timesteps"])
+
+
 @pytest.mark.slow
 def test_cddqn_learns_the_fixed_grid_train_tasks():
+    """The quick config of ``make run``, read from ``zoo_configs/quick/ddqn.yml``."""
     env = ContextObservation(gym.make("ReefGrid-Fixed-v0", tasks="reef_grid/train"))
-    model = DDQN(
-        "MlpPolicy",
-        env,
-        learning_rate=1e-3,
-        buffer_size=50_000,
-        learning_starts=1_000,
-        batch_size=64,
-        train_freq=4,
-        target_update_interval=500,
-        exploration_fraction=0.2,
-        exploration_final_eps=0.05,
-        n_steps=3,
-        policy_kwargs={"net_arch": [64, 64]},
-        seed=0,
-    )
+    hyperparams, policy_kwargs, budget = quick_config()
+    assert budget == 50_000
+    model = DDQN("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=0, **hyperparams)
     # The fixed layout and a greedy policy are deterministic: one episode per task is exact.
     evaluator = MultiTaskEvaluator("ReefGrid-Fixed-v0", "reef_grid/train", n_eval_episodes=1)
     untrained = evaluator.evaluate(model, 0)["train"]["mean_return"]
@@ -68,8 +75,8 @@ def test_cddqn_learns_to_search_the_auv_reef_with_the_zoo_config():
     3-step returns) on one task. It fails if the learner, the config or the task breaks."""
     import yaml
 
-    from reef_sb3.experiments.specs import CONFIG_DIR
     from reef_sb3.tasks import task_set
+    from reef_sb3.zoo_configs import CONFIG_DIR
 
     config = yaml.safe_load((CONFIG_DIR / "ddqn.yml").read_text())["ReefAUV-v0"]
     env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k != "tasks"}

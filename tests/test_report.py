@@ -3,7 +3,10 @@ results files: 2 methods x 3 seeds x (4 train + 2 test tasks) x 3 evaluation poi
 
 from __future__ import annotations
 
+import importlib
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -214,33 +217,89 @@ def test_error_method_with_different_task_lists(experiment: Path) -> None:
         report.load_experiment(experiment)
 
 
-def test_memory_table_from_model_files(experiment: Path) -> None:
+def _small_ddqn(width: int = 8) -> Any:
     from reef_sb3 import DDQN
+
+    return DDQN("MlpPolicy", "CartPole-v1", policy_kwargs={"net_arch": [width]}, device="cpu")
+
+
+def _record(seed_dir: Path, run_dir: str) -> None:
+    """``seed_dir/done.json`` as the runner writes it (only the fields the report reads and
+    a few others)."""
+    seed_dir.mkdir(parents=True, exist_ok=True)
+    state = {"method": seed_dir.parent.name, "run_dir": run_dir, "results": f"{run_dir}/r.npz"}
+    (seed_dir / "done.json").write_text(json.dumps(state))
+
+
+def test_memory_table_reads_the_recorded_models(tmp_path: Path) -> None:
+    """The runner's layout, ``runs/<method>/seed_<s>/<algo>/<env>_1/``; the models measured are
+    those ``done.json`` records (as written by ``reef-experiment run --out elsewhere/exp`` from
+    another directory, or with an absolute path where the folder has been moved since), never
+    a decoy model elsewhere in the folder; runs without a usable record are named."""
     from reef_sb3.moe import MixtureOfExperts
 
-    def small() -> DDQN:
-        return DDQN("MlpPolicy", "CartPole-v1", policy_kwargs={"net_arch": [8]}, device="cpu")
+    env = "ReefGrid-Fixed-v0"
+    exp = tmp_path / "exp"
+    run_dirs = {}
+    for method, algo in (("cddqn", "ddqn"), ("moe", "moe")):
+        for seed in range(3):
+            run_dir = exp / "runs" / method / f"seed_{seed}" / algo / f"{env}_1"
+            _write_run(run_dir / "results.npz", method, seed, env)
+            run_dirs[method, seed] = run_dir
+    # cDDQN seed 0: no record, a (decoy) model next to its results, the first one rglob finds
+    _small_ddqn(16).save(run_dirs["cddqn", 0] / f"{env}.zip")
+    # cDDQN seed 1: recorded (relative to the runner's working directory), plus a decoy above
+    _record(exp / "runs/cddqn/seed_1", f"elsewhere/exp/runs/cddqn/seed_1/ddqn/{env}_1")
+    cddqn = _small_ddqn(8)
+    cddqn.save(run_dirs["cddqn", 1] / f"{env}.zip")
+    _small_ddqn(16).save(exp / "runs/cddqn/seed_1" / f"{env}.zip")
+    _record(exp / "runs/cddqn/seed_2", str(run_dirs["cddqn", 2]))  # recorded, not needed
+    # MoE seed 0: the record names a run folder without a model; a decoy mixture in its folder
+    _record(exp / "runs/moe/seed_0", f"{exp}/runs/moe/seed_0/moe/{env}_2")
+    MixtureOfExperts([([float(i)], _small_ddqn()) for i in range(3)]).save(
+        run_dirs["moe", 0] / f"{env}.zip"
+    )
+    # MoE seed 1: recorded with the absolute path of a folder since moved; seed 2: no record
+    _record(exp / "runs/moe/seed_1", f"/old/place/exp/runs/moe/seed_1/moe/{env}_1")
+    moe_path = run_dirs["moe", 1] / f"{env}.zip"
+    MixtureOfExperts([([float(i)], _small_ddqn()) for i in range(4)]).save(moe_path)
 
-    cddqn = small()
-    cddqn.save(experiment / "runs" / "cddqn" / "seed0" / "ReefGrid-Fixed-v0.zip")
-    moe = MixtureOfExperts([([float(i)], small()) for i in range(4)])
-    moe_path = experiment / "runs" / "moe" / "seed0" / "model" / "ReefGrid-Fixed-v0.zip"
-    moe_path.parent.mkdir()
-    moe.save(moe_path)
-
-    data = report.load_experiment(experiment)
+    data = report.load_experiment(exp)
     rows = {r.method: r for r in report.memory_table(data)}
     n_cddqn = sum(p.numel() for p in cddqn.q_net.parameters())
     assert n_cddqn == 4 * 8 + 8 + 8 * 2 + 2
+    assert rows["cddqn"].model_path == run_dirs["cddqn", 1] / f"{env}.zip"
     assert rows["cddqn"].parameters == n_cddqn
-    assert rows["moe"].parameters == 4 * n_cddqn == moe.parameter_count()
+    assert rows["cddqn"].disk_bytes == rows["cddqn"].model_path.stat().st_size
+    assert rows["cddqn"].note == "no run record (runs/cddqn/seed_<s>/done.json) for seed(s) 0"
+    assert rows["moe"].model_path == moe_path
+    assert rows["moe"].parameters == 4 * n_cddqn
     assert rows["moe"].disk_bytes == MixtureOfExperts.disk_size_bytes(moe_path)
-    assert rows["cddqn"].disk_bytes == (rows["cddqn"].model_path or Path()).stat().st_size
+    assert rows["moe"].note.startswith("no run record (runs/moe/seed_<s>/done.json) for seed(s) 2")
+    assert f"seed 0: recorded model {exp}/runs/moe/seed_0/moe/{env}_2/{env}.zip" in rows["moe"].note
 
-    summary = report.write_report(experiment, reps=50, seed=SEED).read_text()
+    summary = report.write_report(exp, reps=50, seed=SEED).read_text()
     assert f"| moe | {4 * n_cddqn:,} (4.00x cDDQN) |" in summary
+    assert "- cddqn: no run record (runs/cddqn/seed_<s>/done.json) for seed(s) 0" in summary
     block = summary.split("### Memory:")[1].split("###")[0]
     assert "ratio 4.00" in block and "**agrees**" in block
+
+
+def test_memory_table_without_records_measures_nothing(experiment: Path) -> None:
+    _small_ddqn().save(experiment / "runs" / "cddqn" / "seed0" / "ReefGrid-Fixed-v0.zip")
+    data = report.load_experiment(experiment)
+    rows = {r.method: r for r in report.memory_table(data)}
+    assert rows["cddqn"] == report.MemoryRow(
+        "cddqn",
+        None,
+        None,
+        None,
+        "no run record (runs/cddqn/seed_<s>/done.json) for seed(s) 0, 1, 2",
+    )
+    summary = report.write_report(experiment, reps=20, seed=SEED).read_text()
+    assert "| cddqn | not available | not available | - |" in summary
+    assert "- moe: no run record (runs/moe/seed_<s>/done.json) for seed(s) 0, 1, 2" in summary
+    assert "model files not available" in summary.split("### Memory:")[1]
 
 
 @pytest.mark.parametrize(
@@ -263,3 +322,90 @@ def test_findings_are_picked_by_env_id(
     block = text.split(f"### {claim}")[1].split("###")[0]
     assert f"**{verdict}**" in block
     assert "measured:" in block and any(ch.isdigit() for ch in block.split("measured:")[1])
+
+
+def _experiment_on(tmp_path: Path, env_id: str, manifest: dict[str, Any] | None) -> Path:
+    for method in ("cddqn", "moe"):
+        for seed in range(3):
+            _write_run(tmp_path / "runs" / method / str(seed) / "results.npz", method, seed, env_id)
+    if manifest is not None:
+        (tmp_path / "experiment.json").write_text(json.dumps(manifest))
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    ("env_id", "name", "claims", "absent"),
+    [
+        (
+            "ReefGrid-Fixed-v0",
+            "auv",
+            ["AUV: similar asymptotic performance", "Memory: the AUV MoE holds 20 Q-networks"],
+            "Minigrid",
+        ),
+        (
+            "ReefAUV-Random-v0",
+            "minigrid-fixed",
+            ["Minigrid fixed: MoE solves", "Memory: the MoE holds one Q-network per train task"],
+            "AUV",
+        ),
+    ],
+)
+def test_findings_are_keyed_by_experiment_name(
+    tmp_path: Path, env_id: str, name: str, claims: list[str], absent: str
+) -> None:
+    """experiment.json's name picks the findings, whatever the env id's substrings say."""
+    directory = _experiment_on(tmp_path, env_id, {"name": name, "preset": "quick"})
+    text = report.write_report(directory, reps=20, seed=SEED).read_text()
+    findings = text.split("## The paper's findings")[1]
+    for claim in claims:
+        assert f"### {claim}" in findings
+    assert f"### {absent}" not in findings
+
+
+@pytest.mark.parametrize(
+    ("env_id", "manifest", "claim"),
+    [
+        ("ReefGrid-Fixed-v0", None, "### Minigrid fixed: MoE solves"),
+        ("ReefAUV-v0", {"preset": "quick"}, "### AUV: similar asymptotic performance"),
+        ("MyReefAUV-Fixed-v0", None, "### (no paper finding for env id 'MyReefAUV-Fixed-v0')"),
+        ("ReefAUV-v0", {"name": "auv-night"}, "### (no paper finding for experiment 'auv-night')"),
+    ],
+)
+def test_findings_without_a_known_name(
+    tmp_path: Path, env_id: str, manifest: dict[str, Any] | None, claim: str
+) -> None:
+    """No name: the experiment whose env id is the results' env id exactly; an env id of no
+    experiment, or a name not in the table, gets no paper finding (only the memory one)."""
+    data = report.load_experiment(_experiment_on(tmp_path, env_id, manifest))
+    splits = data.splits()
+    matrices = {s: {m: data.score_matrix(m, s) for m in data.methods} for s in splits}
+    curves = {}
+    finals = {}
+    for split in splits:
+        points, cis = report.iqm_curves(matrices[split], 10, SEED)
+        curves[split] = {m: (points[m], cis[m]) for m in data.methods}
+        finals[split] = report.final_iqm({m: v[..., -1] for m, v in matrices[split].items()}, 10, 0)
+    poi = {s: report.Estimate(0.5, 0.4, 0.6) for s in splits}
+    success = {s: dict.fromkeys(data.methods, 1.0) for s in splits}
+    findings = report.check_findings(data, curves, finals, poi, success, [])
+    text = "\n".join(f"### {f.claim}" for f in findings)
+    assert claim in text
+    assert findings[-1].claim.startswith("Memory:")
+    if "no paper finding" in claim:
+        assert len(findings) == 2 and findings[0].verdict.startswith("inconclusive (unknown")
+
+
+@pytest.mark.parametrize(
+    "module", ["loading", "stats", "memory", "findings", "plots", "summary", "command"]
+)
+def test_each_submodule_is_importable(module: str) -> None:
+    """Each submodule imports, documents itself and defines the functions and classes it
+    exports; the package re-exports the former module's names."""
+    mod = importlib.import_module(f"reef_sb3.experiments.report.{module}")
+    assert mod.__doc__ and mod.__all__
+    for name in mod.__all__:
+        obj = getattr(mod, name)
+        if callable(obj):  # defined here, not re-exported from a sibling
+            assert obj.__module__ == mod.__name__, name
+    former = ["CDDQN", "MOE", "Estimate", "final_iqm", "interval_estimates", "iqm_curves", "main"]
+    assert all(hasattr(report, name) for name in [*report.__all__, *former, "_save"])

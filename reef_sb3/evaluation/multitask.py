@@ -44,7 +44,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from reef_sb3.evaluation.episodes import SingleEpisodeVecEnv, play_episodes
 from reef_sb3.evaluation.results import ResultsWriter, RunResults, iqm
 from reef_sb3.evaluation.seeding import EPISODE_SEEDING, episode_seeds
-from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
+from reef_sb3.tasks import Task, TaskSet, as_task_set
 from reef_sb3.wrappers import ContextObservation
 
 __all__ = ["MultiTaskEvaluator", "tag_name", "wrapper_of"]
@@ -68,30 +68,6 @@ vehicles included)."""
 def tag_name(task_name: str) -> str:
     """The logger/TensorBoard form of a task name: ``/`` -> ``-``, whitespace -> ``_``."""
     return "_".join(task_name.replace("/", "-").split())
-
-
-def _as_task_set(tasks: TaskSetLike, split: str) -> TaskSet:
-    if isinstance(tasks, TaskSet):
-        return tasks
-    if isinstance(tasks, str | os.PathLike):
-        text = os.fspath(tasks)
-        if text in available_task_sets():
-            return task_set(text)
-        if os.path.isfile(text):
-            return TaskSet.from_yaml(text)
-        raise ValueError(
-            f"unknown {split} task set {text!r}; valid names: {available_task_sets()} "
-            "(or a path to a YAML file)"
-        )
-    if isinstance(tasks, Mapping):
-        return TaskSet.from_dict(tasks, default_name=split)
-    if isinstance(tasks, Sequence) and all(isinstance(t, Task) for t in tasks):
-        return TaskSet(split, list(tasks))
-    raise TypeError(
-        f"{split}_tasks must be a finite task set (a name, a YAML path, a TaskSet, a list of "
-        f"Task or a mapping); got {type(tasks).__name__}. Samplers such as CurrentSampler "
-        "cannot be evaluated task by task: build a TaskSet of the contexts to evaluate."
-    )
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -248,9 +224,11 @@ class MultiTaskEvaluator:
         self.batch_size = None if batch_size is None else int(batch_size)
         self.verbose = int(verbose)
 
-        self.task_sets: dict[str, TaskSet] = {"train": _as_task_set(train_tasks, "train")}
+        self.task_sets: dict[str, TaskSet] = {
+            "train": as_task_set(train_tasks, "train", "train_tasks")
+        }
         if test_tasks is not None:
-            self.task_sets["test"] = _as_task_set(test_tasks, "test")
+            self.task_sets["test"] = as_task_set(test_tasks, "test", "test_tasks")
         # flat task list: every train task, then every test task
         self.tasks: list[tuple[str, Task]] = [
             (split, task) for split, ts in self.task_sets.items() for task in ts

@@ -53,7 +53,6 @@ For rliable: ``RunResults.task_means(split)[t]`` is one run's row of the
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 import zipfile
 import zlib
@@ -66,6 +65,7 @@ import numpy as np
 from scipy.stats import trim_mean
 
 from reef_sb3.evaluation.seeding import EPISODE_SEEDING
+from reef_sb3.files import write_atomically
 
 __all__ = [
     "FORMAT_VERSION",
@@ -244,22 +244,14 @@ class RunResults:
 
 
 def save_results(path: str | os.PathLike[str], results: RunResults) -> None:
-    """Write ``results`` to ``path`` atomically (temporary file in the same folder, fsync,
-    ``os.replace``); creates the folder if needed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+    """Write ``results`` to ``path`` atomically (:func:`reef_sb3.files.write_atomically`);
+    creates the folder if needed."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:  # a file object: np.savez would append .npz to the name
             np.savez(fh, **results.to_arrays())
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    write_atomically(path, write)
 
 
 def load_results(path: str | os.PathLike[str]) -> RunResults:

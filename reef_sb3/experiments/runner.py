@@ -46,6 +46,7 @@ from reef_sb3.experiments.specs import (
     Budget,
     resolve_config,
 )
+from reef_sb3.files import write_json_atomically
 
 CHECKPOINTS_PER_RUN = 5
 """About how many checkpoints a run writes: every ``CHECKPOINTS_PER_RUN``-th of the budget,
@@ -232,9 +233,7 @@ def prepare(plan: Plan) -> None:
         new["created"] = old.get("created")
     else:
         new["created"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(new, indent=2) + "\n")
-    os.replace(tmp, path)
+    write_json_atomically(path, new)
     (plan.out / "configs").mkdir(exist_ok=True)
     for method, config in plan.configs.items():
         (plan.out / "configs" / f"{method}.yml").write_text(
@@ -275,9 +274,7 @@ def _mark_done(job: Job, run_dir: Path, started: float, how: str) -> dict[str, A
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "replay_buffers_deleted_bytes": freed,
     }
-    tmp = Path(job.root, DONE_FILE + ".tmp")
-    tmp.write_text(json.dumps(state, indent=2) + "\n")
-    os.replace(tmp, Path(job.root, DONE_FILE))
+    write_json_atomically(Path(job.root, DONE_FILE), state)
     return {**state, "status": "done"}
 
 

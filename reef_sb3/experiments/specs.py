@@ -36,8 +36,7 @@ from typing import Any
 
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "zoo_configs"
-"""The repository's ``zoo_configs/``."""
+from reef_sb3.zoo_configs import CONFIG_DIR
 
 METHODS: dict[str, str] = {"cddqn": "ddqn", "moe": "moe"}
 """Method name (the ``method`` field of the results files) -> ``reef-train --algo``."""
@@ -45,16 +44,18 @@ METHODS: dict[str, str] = {"cddqn": "ddqn", "moe": "moe"}
 PRESETS = ("paper", "quick")
 """Preset names: the paper's budgets, or a small version of each experiment."""
 
-QUICK_HYPERPARAMS: dict[str, Any] = {
-    "learning_rate": 1e-3,
-    "n_steps": 3,
-    "target_update_interval": 500,
-    "exploration_fraction": 0.2,
-    "exploration_final_eps": 0.05,
-    "learning_starts": 1000,
-}
-"""The quick configs' hyperparameters (``zoo_configs/quick/ddqn.yml``), applied to the paper
-config of an env that has no entry in ``zoo_configs/quick/``."""
+QUICK_KEYS = (
+    "learning_rate", "n_steps", "target_update_interval", "exploration_fraction",
+    "exploration_final_eps", "learning_starts",
+)  # fmt: skip
+"""The hyperparameters of ``zoo_configs/quick/ddqn.yml``'s ``ReefGrid-Fixed-v0`` entry that a
+quick preset applies to the paper config of an env with no entry in ``zoo_configs/quick/``."""
+
+
+def quick_hyperparams() -> dict[str, Any]:
+    """:data:`QUICK_KEYS` as the quick cDDQN config sets them (the one copy of them)."""
+    quick = _load(CONFIG_DIR / "quick" / "ddqn.yml")["ReefGrid-Fixed-v0"]
+    return {key: quick[key] for key in QUICK_KEYS}
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ def base_config(method: str, env_id: str, preset: str) -> dict[str, Any]:
     """The zoo config entry of ``method`` for ``env_id`` under ``preset`` (a deep copy).
 
     ``paper``: ``zoo_configs/<algo>.yml``. ``quick``: ``zoo_configs/quick/<algo>.yml`` when it
-    has ``env_id``, else the paper entry with :data:`QUICK_HYPERPARAMS`.
+    has ``env_id``, else the paper entry with :func:`quick_hyperparams`.
     """
     algo = METHODS[method]
     paper = _load(CONFIG_DIR / f"{algo}.yml")
@@ -144,7 +145,7 @@ def base_config(method: str, env_id: str, preset: str) -> dict[str, Any]:
     quick = _load(CONFIG_DIR / "quick" / f"{algo}.yml")
     if env_id in quick:
         return copy.deepcopy(quick[env_id])
-    return {**copy.deepcopy(paper[env_id]), **QUICK_HYPERPARAMS}
+    return {**copy.deepcopy(paper[env_id]), **quick_hyperparams()}
 
 
 def resolve_config(method: str, env_id: str, preset: str, budget: Budget) -> dict[str, Any]:
@@ -167,7 +168,8 @@ __all__ = [
     "EXPERIMENTS",
     "METHODS",
     "PRESETS",
-    "QUICK_HYPERPARAMS",
+    "QUICK_KEYS",
+    "quick_hyperparams",
     "Budget",
     "ExperimentSpec",
     "base_config",

@@ -8,11 +8,10 @@ a call, batched or sequentially.
 from reef_sb3.moe.artefact import EXPERT_ALGOS, register_expert_algo
 from reef_sb3.moe.batched import BatchedExperts, ExpertReplayBuffer, StackedQNetwork
 from reef_sb3.moe.mixture import DispatchRule, MixtureOfExperts, MoEFormatError
-from reef_sb3.moe.resolve import ALGOS, finite_tasks, resolve_algo
+from reef_sb3.moe.resolve import resolve_algo
 from reef_sb3.moe.training import compare_sequential_batched, train_experts
 
 __all__ = [
-    "ALGOS",
     "EXPERT_ALGOS",
     "BatchedExperts",
     "DispatchRule",
@@ -21,7 +20,6 @@ __all__ = [
     "MoEFormatError",
     "StackedQNetwork",
     "compare_sequential_batched",
-    "finite_tasks",
     "register_expert_algo",
     "resolve_algo",
     "train_experts",

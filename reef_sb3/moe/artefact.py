@@ -18,12 +18,13 @@ import io
 import json
 import os
 import re
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
+
+from reef_sb3.files import write_atomically
 
 __all__ = [
     "EXPERT_ALGOS",
@@ -104,18 +105,19 @@ def _class_path(algo: type) -> str:
     return f"{algo.__module__}.{algo.__qualname__}"
 
 
-def _allowed_names() -> list[str]:
+def allowed_names() -> list[str]:
+    """The expert algorithm names: :data:`EXPERT_ALGOS` and the registered ones."""
     return sorted({*EXPERT_ALGOS, *_REGISTERED})
 
 
 def algo_name(algo: type, what: str) -> str:
     """The manifest name of an allowed class (matched by identity, not by name)."""
-    for name in _allowed_names():
+    for name in allowed_names():
         if _REGISTERED.get(name) is algo or EXPERT_ALGOS.get(name) == _class_path(algo):
             return name
     raise TypeError(
         f"{what} is a {_class_path(algo)}, which is not in the expert allow-list "
-        f"{_allowed_names()}; register it first with "
+        f"{allowed_names()}; register it first with "
         "reef_sb3.moe.register_expert_algo(cls) (in the process that loads it, too)"
     )
 
@@ -123,10 +125,10 @@ def algo_name(algo: type, what: str) -> str:
 def algo_class(algo: str, where: str) -> type[BaseAlgorithm]:
     """The class of a manifest's ``algo``: an allowed name, or (format version 1) the dotted
     class path of an allowed class. Only the allow-list's own modules are ever imported."""
-    name = algo if algo in _allowed_names() else _name_of_path(algo)
+    name = algo if algo in allowed_names() else _name_of_path(algo)
     if name is None:
         raise MoEFormatError(
-            f"{where}: unknown algorithm {algo!r}; allowed: {_allowed_names()} "
+            f"{where}: unknown algorithm {algo!r}; allowed: {allowed_names()} "
             "(reef_sb3.moe.register_expert_algo adds one)"
         )
     if name in _REGISTERED:
@@ -140,7 +142,7 @@ def algo_class(algo: str, where: str) -> type[BaseAlgorithm]:
 
 def _name_of_path(class_path: str) -> str | None:
     """The allowed name whose class has this dotted path, if any."""
-    for name in _allowed_names():
+    for name in allowed_names():
         registered = _REGISTERED.get(name)
         path = _class_path(registered) if registered is not None else EXPERT_ALGOS[name]
         if path == class_path:
@@ -192,19 +194,15 @@ def checksum_line(raw: bytes) -> bytes:
 
 
 def write_artefact(target: Path, members: list[tuple[str, bytes]]) -> None:
-    """Write a zip of ``members`` (stored: SB3 zips are compressed already) to a temporary
-    file beside ``target``, then rename it over ``target``."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
+    """Write a zip of ``members`` (stored: SB3 zips are compressed already) to ``target``
+    atomically (:func:`reef_sb3.files.write_atomically`)."""
+
+    def write(tmp: str) -> None:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as archive:
             for member, data in members:
-                zf.writestr(member, data)
-        os.replace(tmp_name, target)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
+                archive.writestr(member, data)
+
+    write_atomically(target, write)
 
 
 def open_artefact(target: Path) -> zipfile.ZipFile:

@@ -76,14 +76,14 @@ from torch.nn import functional as F
 from reef_sb3.ddqn.ddqn import DDQN, check_reward_scale
 from reef_sb3.moe.expert_buffer import ExpertReplayBuffer
 from reef_sb3.moe.mixture import MixtureOfExperts
-from reef_sb3.moe.resolve import finite_tasks, resolve_algo
+from reef_sb3.moe.resolve import resolve_algo
 from reef_sb3.moe.stacked import (
     StackedQNetwork,
     StackedQPolicy,
     batched_target,
     clip_grad_norm_per_expert,
 )
-from reef_sb3.tasks import Task, TaskSet
+from reef_sb3.tasks import Task, TaskSet, as_task_set
 
 __all__ = [
     "BatchedExperts",
@@ -194,7 +194,7 @@ class BatchedExperts(OffPolicyAlgorithm):
         reward_scale: float = 1.0,
         _init_setup_model: bool = True,
     ) -> None:
-        self.task_set: TaskSet = finite_tasks(tasks)
+        self.task_set: TaskSet = as_task_set(tasks)
         self.expert_class: type[DQN] = resolve_algo(expert_algo)  # type: ignore[assignment]
         self.reward_scale = check_reward_scale(reward_scale)
         if self.reward_scale != 1.0 and not issubclass(self.expert_class, DDQN):
@@ -750,10 +750,10 @@ class BatchedExperts(OffPolicyAlgorithm):
             "mixture", [Task(n, c) for n, c in zip(mixture.names, mixture.contexts, strict=True)]
         )
         given_tasks = kwargs.pop("tasks", None)
-        if given_tasks is not None and list(finite_tasks(given_tasks)) != list(tasks):
+        if given_tasks is not None and list(as_task_set(given_tasks)) != list(tasks):
             raise ValueError(
                 f"the mixture's experts are {list(tasks.names)}, the given tasks are "
-                f"{list(finite_tasks(given_tasks).names)}"
+                f"{list(as_task_set(given_tasks).names)}"
             )
         given_algo = kwargs.pop("expert_algo", None)
         if given_algo is not None and resolve_algo(given_algo) is not algo:

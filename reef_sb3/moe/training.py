@@ -34,11 +34,11 @@ from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 from reef_sb3.moe.batched import BatchedExperts, batched_target
 from reef_sb3.moe.mixture import MixtureOfExperts
-from reef_sb3.moe.resolve import ALGOS, finite_tasks, resolve_algo
-from reef_sb3.tasks import TaskSet
+from reef_sb3.moe.resolve import resolve_algo
+from reef_sb3.tasks import TaskSet, as_task_set
 from reef_sb3.wrappers import ContextObservation
 
-__all__ = ["ALGOS", "compare_sequential_batched", "resolve_algo", "train_experts"]
+__all__ = ["compare_sequential_batched", "resolve_algo", "train_experts"]
 
 logger = logging.getLogger(__name__)
 
@@ -132,7 +132,7 @@ def train_experts(
         batched; (from the task set) no tasks or tasks of different context lengths.
     """
     algo_cls = resolve_algo(algo)
-    task_list = finite_tasks(tasks)
+    task_list = as_task_set(tasks)
     steps_per_expert, chunk_steps = int(steps_per_expert), int(chunk_steps)
     if steps_per_expert < 1 or chunk_steps < 1:
         raise ValueError(

@@ -1,143 +1,210 @@
-"""``reef-enjoy``: roll out a trained run on every task of a task set, per-task table and GIFs.
+"""``reef-enjoy``: roll out a trained run on every task of a task set; per-task table, videos.
 
-rl_zoo3's ``enjoy`` plays one env for ``-n`` *steps* and prints one pooled return; here a run
-is a contextual multi-task agent, so ``reef-enjoy`` plays ``-n`` seeded *episodes on each task*
-(with :class:`~reef_sb3.evaluation.MultiTaskEvaluator`, the evaluator used during training)
-and prints one row per task plus per-split means. It reads the same run folders as rl_zoo3
-(``logs/<algo>/<env>_<n>/``) with rl_zoo3's own helpers (``get_latest_run_id``,
-``get_model_path``, ``get_wrapper_class``); its ``args.yml`` and ``config.yml`` are read with
-:func:`reef_sb3.safe_yaml.load_run_yaml` (rl_zoo3's reader builds any tagged Python object)::
+``reef-enjoy`` takes every flag of rl_zoo3's ``enjoy`` (its own parser, taken from
+:func:`rl_zoo3.enjoy.enjoy`) with rl_zoo3's meaning, and reads the same run folders
+(``logs/<algo>/<env>_<n>/``, see :mod:`reef_sb3.zoo.enjoy_run`). A run here is a contextual
+multi-task agent, so instead of one env it plays seeded episodes of *each task*, in *rounds*
+(one episode of every task), in the eval envs and with the episode seeds of the training
+evaluation (:class:`~reef_sb3.evaluation.MultiTaskEvaluator`), and prints one row per task
+plus per-split means::
 
-    python -m reef_sb3.enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f logs -n 10
-    python -m reef_sb3.enjoy --algo moe --env ReefGrid-Fixed-v0 --task red --record
-    python -m reef_sb3.enjoy --run-dir logs/ddqn/ReefGrid-Fixed-v0_3 --tasks reef_grid/test
+    reef-enjoy --algo ddqn --env ReefGrid-Fixed-v0 -f logs --episodes-per-task 10
+    reef-enjoy --algo ddqn --env ReefGrid-Fixed-v0 -n 5000 --stochastic --progress
+    reef-enjoy --algo moe --env ReefGrid-Fixed-v0 --load-best --task red --record
+    reef-enjoy --run-dir logs/ddqn/ReefGrid-Fixed-v0_3 --tasks reef_grid/test
 
-What is played:
+rl_zoo3's flags, as they apply here:
 
-- the model: ``<run>/<env>.zip`` (``--load-best``: ``best_model.zip``, ``--load-checkpoint N``:
-  ``rl_model_N_steps.zip``, ``--load-last-checkpoint``), loaded with ``ALGOS[algo].load``
-  (``moe``: :meth:`MixtureOfExperts.load`), with a 1-transition replay buffer;
-- the env: ``gym.make(env, context=task.context, **env_kwargs)`` wrapped by the run's
-  ``env_wrapper`` (``<run>/<env>/config.yml``), ``env_kwargs`` from ``config.yml``, then
-  ``args.yml``, then ``--env-kwargs`` (rl_zoo3's precedence), less ``tasks``/``context``;
-- the tasks: ``--tasks`` (set names or YAML paths), or by default the run's training set
-  (``env_kwargs["tasks"]`` of the config; for ``moe`` the experts' tasks) plus the matching
-  test set (``reef_grid/train`` -> ``reef_grid/test``) when there is one; ``--task NAME``
-  keeps only the named tasks.
+- ``--algo``, ``--env``, ``-f/--folder``, ``--exp-id``, ``--load-best``,
+  ``--load-checkpoint N``, ``--load-last-checkpoint``: rl_zoo3's run and model lookup
+  (``get_model_path``: ``--load-best`` wins over ``--load-checkpoint``, which wins over
+  ``--load-last-checkpoint``). Defaults that differ: ``-f logs``, and no default ``--algo``
+  or ``--env`` (``--run-dir`` can give both).
+- ``-n/--n-timesteps N``: a step budget. Rounds are played until the rounds played have spent
+  ``N`` env steps in all, over all tasks; the round that reaches ``N`` is played whole, so
+  every task has the same number of whole episodes. Without ``-n`` (the default),
+  ``--episodes-per-task`` rounds (default 10); with both, whichever ends first.
+- ``--deterministic`` / ``--stochastic``: rl_zoo3's rule, deterministic (greedy) actions
+  unless ``--stochastic`` (which wins if both are given) samples them; DQN-family models
+  (``ddqn``, ``dqn``, ``qrdqn``, a ``moe`` of them) then act epsilon-greedily with their
+  ``exploration_rate``. rl_zoo3's exception, stochastic by default on Atari and MiniGrid
+  envs, never applies: those take no task context.
+- ``--seed``: the episode seeds and the draws of ``--stochastic`` (default 0).
+- ``--n-envs K``: ``K`` sub-envs per task, ``K`` rounds played at once (default 1); with
+  deterministic actions the results do not depend on it.
+- ``--no-render``: accepted; reef-enjoy never opens a window (rl_zoo3 renders by default). It
+  renders off-screen frames only for ``--record``, and still does with ``--no-render`` (as
+  rl_zoo3's ``record_video``).
+- ``--env-kwargs k:v``: env kwargs over the run's (``config.yml``, then ``args.yml``, then
+  these: rl_zoo3's precedence); ``tasks`` and ``context`` are set per task.
+- ``--norm-reward``: with a VecNormalize run, rewards are normalised with the run's frozen
+  statistics too, and the returns are sums of normalised rewards (rl_zoo3's help; rl_zoo3
+  2.9's ``create_test_env`` resets ``norm_reward`` after loading the statistics). A
+  VecNormalize run's observations are always normalised, with a checkpoint's own statistics
+  (``rl_model_vecnormalize_<N>_steps.pkl``) where it has them, else ``<env>/vecnormalize.pkl``.
+  Without VecNormalize, ``--norm-reward`` changes nothing (as in rl_zoo3).
+- ``--custom-objects``: accepted; rl_zoo3's custom objects (the schedules as constants) are
+  passed to ``load`` always, as rl_zoo3 does on Python >= 3.8.
+- ``-P/--progress``: a tqdm bar over the episodes (over the steps with ``-n``).
+- ``--reward-log DIR``: one SB3 ``Monitor`` file per task, ``DIR/<task>-<model>.monitor.csv``.
+- ``--verbose 0``: only the table; 1 (default) also says what is loaded, played and written.
+- ``--gym-packages``, ``--device``: rl_zoo3's; ``--num-threads`` defaults to 1 (small
+  networks on a few cores are faster with one torch thread; -1 keeps torch's).
 
-A task's *split* is ``train`` if its context is one the run trained on (the config's task
-set, or the MoE's experts) and ``test`` otherwise.
+reef-enjoy's own flags: ``--run-dir`` (a run folder, instead of ``-f``/``--exp-id``),
+``--tasks SET_OR_YAML...`` and ``--task NAME`` (see :mod:`reef_sb3.zoo.enjoy_tasks`),
+``--episodes-per-task E``, and the videos: ``--record`` writes one video per task of the
+episodes played (at most ``--video-length`` frames, default 1000) to
+``<run>/videos/<task>-<model>.mp4`` (or ``-o DIR``; ``--video-format gif`` for an animated
+GIF), where ``<model>`` is ``final``, ``best`` or ``checkpoint-<steps>``, so that the videos
+of one run's models never overwrite each other; ``/`` in task names becomes ``-``. Videos are
+written with imageio (MP4: H.264 through ``imageio-ffmpeg``; GIF: Pillow).
 
 Output (stdout)::
 
-    task    split  mean_return  +/-     std  success  episodes
-    red     train        12.50  +/-    1.20    50.0%        10
+    task    split  mean_return  +/-      std  success  episodes
+    red     train        12.50  +/-     1.20    50.0%        10
     ...
-    split   tasks  mean_return  iqm_return  success
-    train       4        11.20       11.00    45.0%
+    split  tasks  mean_return  iqm_return  success
+    train      4        11.20       11.00    45.0%
 
-``--record`` writes one animated GIF per task (``rgb_array`` frames of the episodes played,
-at most ``--video-length`` frames) to ``<run>/videos/<task>.gif`` (or ``-o DIR``), ``/`` in
-task names replaced by ``-``. GIF via Pillow: SB3's ``VecVideoRecorder`` and Gymnasium's
-``RecordVideo`` both need moviepy, which is not a dependency.
-
-Errors (no run, unknown task or set, an observation size that does not match the env, ...)
-are one line on stderr and exit code 2.
+Errors (no run, unknown task or set, an observation size that does not match the env, a bad
+flag, ...) are one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import glob
-import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import gymnasium as gym
-import numpy as np
-import yaml
-from huggingface_sb3 import EnvironmentName
-from rl_zoo3.utils import (
-    StoreDict,
-    get_latest_run_id,
-    get_model_path,
-    get_wrapper_class,
-)
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from rl_zoo3.utils import StoreDict
 from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecEnv
 
 from reef_sb3.evaluation import MultiTaskEvaluator, tag_name
 from reef_sb3.moe import MixtureOfExperts
-from reef_sb3.safe_yaml import load_run_yaml
-from reef_sb3.tasks import Task, TaskSet, available_task_sets, task_set
-from reef_sb3.zoo.algos import ALGOS
+from reef_sb3.tasks import Task
+from reef_sb3.zoo.enjoy_play import (
+    format_table,
+    normalized,
+    play_rounds,
+    summarize,
+    write_reward_log,
+)
+from reef_sb3.zoo.enjoy_run import EnjoyError, RunEnv, find_run, load_model, model_tag, run_env
+from reef_sb3.zoo.enjoy_run import _infer_env_name as _infer_env_name  # deploy/run.py
+from reef_sb3.zoo.enjoy_run import _saved_hyperparams as _saved_hyperparams  # deploy, tests
+from reef_sb3.zoo.enjoy_tasks import select_tasks
+from reef_sb3.zoo.video import VIDEO_FORMATS, VecFrameRecorder, write_video
 
-__all__ = ["EnjoyError", "FrameRecorder", "build_parser", "main", "write_gif"]
+__all__ = ["EnjoyError", "build_parser", "enjoy", "find_run", "load_model", "main"]
 
 PROG = "reef-enjoy"
 
-CONTEXT_ATOL = 1e-6
-"""Per-entry tolerance for a task's context to count as a training context."""
+DEFAULT_EPISODES = 10
+"""Episodes per task without ``-n`` or ``--episodes-per-task``."""
 
-# what rl_zoo3's enjoy passes as custom_objects (schedules are not needed to act), plus a
-# 1-transition replay buffer: rl_zoo3 passes ``buffer_size=1`` to ``load`` for the same reason;
-# as a custom object it also reaches the experts of a mixture
-_CUSTOM_OBJECTS: dict[str, Any] = {
-    "learning_rate": 0.0,
-    "lr_schedule": lambda _: 0.0,
-    "clip_range": lambda _: 0.0,
+# rl_zoo3 flags whose help says how they apply to per-task rollouts (see the module docstring)
+_HELP = {
+    "--env": "env id (default: the single <env>/args.yml of --run-dir)",
+    "--folder": "log folder (default: logs)",
+    "--algo": "algorithm of the run (default: the args.yml of --run-dir)",
+    "--n-timesteps": "step budget N: play rounds (one episode of each task) until the rounds "
+    "played have spent N env steps over all tasks (default: no budget)",
+    "--num-threads": "torch threads (default 1: faster for these small nets; -1 keeps torch's)",
+    "--n-envs": "sub-envs per task: rounds played at once (default: 1)",
+    "--verbose": "0: the table only; 1: also what is loaded, played and written (default: 1)",
+    "--no-render": "accepted: reef-enjoy never opens a window (it renders for --record only)",
+    "--deterministic": "greedy actions (the default)",
+    "--stochastic": "sample actions (epsilon-greedy for DQN-family models); wins over "
+    "--deterministic",
+    "--norm-reward": "a VecNormalize run's returns as sums of normalised rewards",
+    "--seed": "seed of the episodes and of stochastic actions (default: 0)",
+    "--reward-log": "folder for one SB3 Monitor file per task (<task>-<model>.monitor.csv)",
+    "--custom-objects": "accepted: rl_zoo3's custom objects are always passed to load (as "
+    "rl_zoo3 does on Python >= 3.8)",
+    "--progress": "a tqdm progress bar over the episodes (over the steps with -n)",
 }
 
 
-class EnjoyError(Exception):
-    """A user-facing error: printed as one line, exit code 2."""
+class _ParserTaken(Exception):
+    """Raised in place of rl_zoo3's ``parse_args`` once its parser is taken."""
 
 
-# --------------------------------------------------------------------------------------------
-# Command line
-# --------------------------------------------------------------------------------------------
+class _CheckedStoreDict(StoreDict):
+    """rl_zoo3's ``StoreDict`` (``key:value`` pairs, each value ``eval``'d) with a one-line
+    argparse error for a value that does not evaluate."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None) -> None:
+        try:
+            super().__call__(parser, namespace, values, option_string)
+        except Exception as exc:  # eval raises anything
+            raise argparse.ArgumentError(
+                self,
+                f"{' '.join(values)}: a value is not a Python expression ({exc}); quote "
+                "strings, e.g. key:\"'text'\"",
+            ) from None
+
+
+def zoo_enjoy_parser() -> argparse.ArgumentParser:
+    """rl_zoo3's own ``enjoy`` parser (every flag, with its defaults and actions).
+
+    rl_zoo3 builds it inside :func:`rl_zoo3.enjoy.enjoy` and exposes no function for it, so
+    ``enjoy`` is called with ``parse_args`` replaced, for the call, by one that hands back the
+    parser; nothing of ``enjoy`` runs. ``--algo``'s choices are rl_zoo3's ``ALGOS``, ``ddqn``
+    and ``moe`` included (:mod:`reef_sb3.zoo.algos`).
+    """
+    import rl_zoo3.enjoy
+
+    taken: list[argparse.ArgumentParser] = []
+    parse_args = argparse.ArgumentParser.parse_args
+
+    def take(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> Any:
+        taken.append(self)
+        raise _ParserTaken
+
+    argparse.ArgumentParser.parse_args = take  # type: ignore[method-assign]
+    try:
+        rl_zoo3.enjoy.enjoy()
+    except _ParserTaken:
+        pass
+    finally:
+        argparse.ArgumentParser.parse_args = parse_args  # type: ignore[method-assign]
+    return taken[0]
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The ``reef-enjoy`` argument parser (flags follow rl_zoo3's ``enjoy`` where they exist)."""
-    parser = argparse.ArgumentParser(
-        prog=PROG,
-        description="Roll out a trained reef-sb3 / rl_zoo3 run on each task of a task set.",
+    """The ``reef-enjoy`` parser: :func:`zoo_enjoy_parser` with reef-enjoy's defaults and help
+    (see :data:`_HELP`), one-line errors, and reef-enjoy's own flags."""
+    parser = zoo_enjoy_parser()
+    parser.prog = PROG
+    parser.description = (
+        "Roll out a trained reef-sb3 / rl_zoo3 run on each task of a task set: per-task "
+        "returns, videos. rl_zoo3 enjoy's flags keep their meaning (python -m pydoc "
+        "reef_sb3.zoo.enjoy says how they apply to per-task rollouts)."
     )
-    parser.add_argument(
-        "--algo",
-        choices=sorted(ALGOS),
-        default=None,
-        help="algorithm of the run (required unless --run-dir, whose args.yml gives it)",
-    )
-    parser.add_argument(
-        "--env",
-        type=EnvironmentName,
-        default=None,
-        help="env id (required unless --run-dir holds a single <env>/args.yml)",
-    )
-    parser.add_argument("-f", "--folder", default="logs", help="log folder (default: logs)")
-    parser.add_argument(
-        "--exp-id",
-        type=int,
-        default=0,
-        help="run id N of <folder>/<algo>/<env>_N (0: latest; -1: <folder>/<algo> itself)",
-    )
-    parser.add_argument(
+
+    def error(message: str) -> NoReturn:
+        parser.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
+
+    parser.error = error  # type: ignore[method-assign]
+    parser.set_defaults(env=None, folder="logs", algo=None, n_timesteps=None, num_threads=1)
+    flags = parser._option_string_actions
+    for flag, text in _HELP.items():
+        flags[flag].help = text
+    for action in parser._actions:
+        if isinstance(action, StoreDict):
+            action.__class__ = _CheckedStoreDict
+
+    own = parser.add_argument_group("reef-enjoy's own flags: the run, tasks, episodes, videos")
+    own.add_argument(
         "--run-dir", default=None, help="a run folder; overrides the --folder/--exp-id lookup"
     )
-    which = parser.add_mutually_exclusive_group()
-    which.add_argument("--load-best", action="store_true", help="load best_model.zip")
-    which.add_argument(
-        "--load-checkpoint",
-        type=int,
-        metavar="STEPS",
-        help="load rl_model_<STEPS>_steps.zip",
-    )
-    which.add_argument(
-        "--load-last-checkpoint", action="store_true", help="load the latest checkpoint"
-    )
-    parser.add_argument(
+    own.add_argument(
         "--tasks",
         nargs="+",
         metavar="SET_OR_YAML",
@@ -145,412 +212,123 @@ def build_parser() -> argparse.ArgumentParser:
         help="task sets to play (built-in names or YAML paths); default: the run's training "
         "set plus the matching test set",
     )
-    parser.add_argument(
-        "--task",
-        action="append",
-        metavar="NAME",
+    own.add_argument(
+        "--task", action="append", metavar="NAME", default=None, help="play only this task "
+        "(repeatable)"
+    )  # fmt: skip
+    own.add_argument(
+        "--episodes-per-task",
+        type=int,
         default=None,
-        help="play only this task (repeatable)",
+        metavar="E",
+        help=f"at most E episodes per task (default: {DEFAULT_EPISODES} without -n, no limit "
+        "with -n)",
     )
-    parser.add_argument(
-        "-n", "--n-episodes", type=int, default=10, help="episodes per task (default: 10)"
-    )
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument(
-        "--deterministic",
-        dest="deterministic",
+    own.add_argument(
+        "--record",
         action="store_true",
-        default=True,
-        help="greedy actions (default)",
+        help="write one video per task: <run>/videos/<task>-<model>.<format>, <model> final, "
+        "best or checkpoint-<steps>",
     )
-    mode.add_argument(
-        "--stochastic", dest="deterministic", action="store_false", help="sampled actions"
+    own.add_argument(
+        "--video-format",
+        choices=VIDEO_FORMATS,
+        default=VIDEO_FORMATS[0],
+        help=f"video file format (default: {VIDEO_FORMATS[0]})",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes (default: 0)")
-    parser.add_argument("--record", action="store_true", help="write one GIF per task")
-    parser.add_argument(
+    own.add_argument(
         "--video-length",
         type=int,
         default=1000,
-        metavar="STEPS",
-        help="at most this many frames per task's GIF (default: 1000)",
+        metavar="FRAMES",
+        help="at most this many frames per task's video (default: 1000)",
     )
-    parser.add_argument(
+    own.add_argument(
         "-o", "--output-folder", default=None, help="video folder (default: <run>/videos)"
-    )
-    parser.add_argument(
-        "--env-kwargs",
-        type=str,
-        nargs="+",
-        action=StoreDict,
-        default=None,
-        help="extra env kwargs, rl_zoo3 style (key:value, value eval'ed)",
-    )
-    parser.add_argument(
-        "--gym-packages", nargs="+", default=[], help="modules to import to register envs"
-    )
-    parser.add_argument("--device", default="auto", help="torch device (default: auto)")
-    parser.add_argument(
-        "--num-threads",
-        type=int,
-        default=1,
-        help="torch threads (default 1: faster for these small nets; -1 keeps torch's)",
     )
     return parser
 
 
 # --------------------------------------------------------------------------------------------
-# Run lookup and loading
-# --------------------------------------------------------------------------------------------
-
-
-def _read_run_yaml(path: str) -> dict[str, Any]:
-    """A run's ``args.yml`` or ``config.yml``, read safely (:func:`load_run_yaml`).
-
-    :raises EnjoyError: a refused tag, malformed YAML or an unreadable file.
-    """
-    try:
-        return load_run_yaml(path)
-    except (ValueError, OSError) as exc:
-        raise EnjoyError(str(exc)) from None
-
-
-def _saved_hyperparams(stats_path: str) -> dict[str, Any]:
-    """The run's ``<stats_path>/config.yml`` as rl_zoo3's ``get_saved_hyperparams`` gives it
-    (``normalize`` False unless set; without a ``config.yml``, whether ``obs_rms.pkl`` exists),
-    but read safely and with no ``normalize`` string evaluated.
-
-    :raises EnjoyError: see :func:`_read_run_yaml`.
-    """
-    config_path = os.path.join(stats_path, "config.yml")
-    if not os.path.isfile(config_path):
-        return {"normalize": os.path.isfile(os.path.join(stats_path, "obs_rms.pkl"))}
-    hyperparams = _read_run_yaml(config_path)
-    hyperparams.setdefault("normalize", False)
-    return hyperparams
-
-
-def _infer_env_name(run_dir: str) -> EnvironmentName:
-    """The env of a run folder: its single ``<env>/args.yml``."""
-    found = sorted(glob.glob(os.path.join(glob.escape(run_dir), "*", "args.yml")))
-    if len(found) != 1:
-        where = os.path.join(run_dir, "*", "args.yml")
-        raise EnjoyError(
-            f"cannot tell the env of {run_dir}: found {len(found)} files {where}; pass --env"
-        )
-    env = _read_run_yaml(found[0]).get("env") or Path(found[0]).parent.name
-    return EnvironmentName(str(env))
-
-
-def find_run(args: argparse.Namespace) -> tuple[str, str, str, EnvironmentName]:
-    """Resolve ``(algo, model_path, log_path, env_name)`` from the parsed arguments.
-
-    :raises EnjoyError: no such run folder or model file (the message says where it looked),
-        or ``--algo`` disagrees with the run's ``args.yml``.
-    """
-    if args.run_dir is not None:
-        run_dir = os.path.normpath(args.run_dir)
-        if not os.path.isdir(run_dir):
-            raise EnjoyError(f"no run found: {run_dir} is not a folder")
-        env_name = args.env if args.env is not None else _infer_env_name(run_dir)
-        args_path = os.path.join(run_dir, env_name, "args.yml")
-        run_algo = _read_run_yaml(args_path).get("algo") if os.path.isfile(args_path) else None
-        if args.algo is not None and run_algo is not None and args.algo != run_algo:
-            raise EnjoyError(f"--algo {args.algo} but {args_path} says algo {run_algo}")
-        algo = args.algo or run_algo
-        if algo is None:
-            raise EnjoyError(f"no {args_path} to read the algorithm from; pass --algo")
-        if algo not in ALGOS:
-            raise EnjoyError(f"unknown algo {algo!r} in {args_path}; known: {sorted(ALGOS)}")
-        # rl_zoo3's exp_id < 0 form reads <folder>/<algo> as the run folder itself
-        folder, name = os.path.split(run_dir)
-        lookup = (-1, folder, name)
-    else:
-        if args.algo is None or args.env is None:
-            raise EnjoyError("pass --algo and --env (or --run-dir)")
-        algo, env_name = args.algo, args.env
-        exp_id = args.exp_id
-        if exp_id == 0:
-            exp_id = get_latest_run_id(os.path.join(args.folder, algo), env_name)
-            if exp_id == 0:
-                pattern = os.path.join(args.folder, algo, f"{env_name}_<N>")
-                raise EnjoyError(f"no run found: no folder {pattern}")
-        lookup = (exp_id, args.folder, algo)
-    try:
-        _, model_path, log_path = get_model_path(
-            *lookup,
-            env_name,
-            load_best=args.load_best,
-            load_checkpoint=args.load_checkpoint,
-            load_last_checkpoint=args.load_last_checkpoint,
-        )
-    except (AssertionError, ValueError) as exc:
-        raise EnjoyError(f"no run found: {exc}") from None
-    return algo, model_path, log_path, env_name
-
-
-def load_model(algo: str, model_path: str, device: str = "auto") -> Any:
-    """``ALGOS[algo].load(model_path)`` (``moe``: :meth:`MixtureOfExperts.load`), with a
-    1-transition replay buffer for off-policy models.
-
-    :raises EnjoyError: the file cannot be loaded by that class.
-    """
-    cls = ALGOS[algo]
-    custom = dict(_CUSTOM_OBJECTS)
-    try:
-        if algo == "moe":  # the trainer's model file is the mixture artefact
-            return MixtureOfExperts.load(
-                model_path, device=device, custom_objects={**custom, "buffer_size": 1}
-            )
-        kwargs: dict[str, Any] = {}
-        if isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm):
-            kwargs["buffer_size"] = 1
-        return cls.load(model_path, device=device, custom_objects=custom, **kwargs)
-    except Exception as exc:  # SB3 and the MoE loader raise many kinds on a wrong file
-        message = " ".join(str(exc).split())
-        raise EnjoyError(f"cannot load {model_path} as {algo}: {message}") from None
-
-
-# --------------------------------------------------------------------------------------------
-# Tasks
-# --------------------------------------------------------------------------------------------
-def _as_finite_set(tasks: Any, where: str) -> TaskSet | None:
-    """A TaskSet from a config's ``tasks`` value, or None when it is not a finite set."""
-    if isinstance(tasks, TaskSet):
-        return tasks
-    if isinstance(tasks, Task):
-        return TaskSet(tasks.name, [tasks])
-    try:
-        if isinstance(tasks, str | os.PathLike):
-            return _named_set(os.fspath(tasks))
-        if isinstance(tasks, dict):
-            return TaskSet.from_dict(tasks, default_name="train")
-        if isinstance(tasks, list | tuple) and all(isinstance(t, Task) for t in tasks):
-            return TaskSet("train", list(tasks))
-    except (ValueError, OSError, EnjoyError) as exc:
-        raise EnjoyError(f"cannot read the task set {tasks!r} of {where}: {exc}") from None
-    return None  # a sampler (e.g. CurrentSampler): no finite set to play
-
-
-def _named_set(name: str) -> TaskSet:
-    """A built-in set by name, or a YAML task-set file."""
-    if name in available_task_sets():
-        return task_set(name)
-    if os.path.isfile(name):
-        try:
-            return TaskSet.from_yaml(name)
-        except (ValueError, TypeError, yaml.YAMLError) as exc:
-            message = " ".join(str(exc).split())
-            raise EnjoyError(f"cannot read task set {name}: {message}") from None
-    raise EnjoyError(
-        f"unknown task set {name!r}; valid names: {available_task_sets()} (or a YAML path)"
-    )
-
-
-def matching_test_set(train: TaskSet, source: Any = None) -> TaskSet | None:
-    """The held-out set that goes with a training set, or None.
-
-    ``<group>/train`` -> ``<group>/test`` among the built-in sets (also when ``train`` has the
-    contexts of a built-in ``*/train`` set); for a YAML file ``.../train.yaml`` or
-    ``..._train.yaml``, the sibling file with ``train`` replaced by ``test``.
-    """
-    builtins = available_task_sets()
-    names = [train.name]
-    names += [
-        n
-        for n in builtins
-        if n.endswith("/train")
-        and len(task_set(n)) == len(train)
-        and np.allclose(task_set(n).contexts, train.contexts, atol=CONTEXT_ATOL)
-    ]
-    for name in names:
-        if name.endswith("/train") and f"{name[: -len('train')]}test" in builtins:
-            return task_set(f"{name[: -len('train')]}test")
-    if isinstance(source, str | os.PathLike) and os.path.isfile(source):
-        path = Path(source)
-        if "train" in path.stem:
-            sibling = path.with_name(path.stem.replace("train", "test") + path.suffix)
-            if sibling.is_file():
-                return _named_set(str(sibling))
-    return None
-
-
-def _is_trained(task: Task, contexts: np.ndarray | None) -> bool:
-    if contexts is None or contexts.shape[-1] != task.context_dim:
-        return False
-    return bool(np.any(np.all(np.abs(contexts - task.context) <= CONTEXT_ATOL, axis=1)))
-
-
-def select_tasks(
-    args: argparse.Namespace,
-    config_tasks: Any,
-    model: Any,
-    where: str,
-) -> tuple[dict[str, list[Task]], np.ndarray | None]:
-    """The tasks to play, by split, and the run's training contexts (None if unknown).
-
-    :param config_tasks: ``env_kwargs["tasks"]`` of the run's config (None if absent).
-    :param model: the loaded model (a mixture's experts are its training tasks).
-    :param where: the config file, for messages.
-    :raises EnjoyError: no tasks to default to, an unknown set, an unknown ``--task``.
-    """
-    train_set = _as_finite_set(config_tasks, where) if config_tasks is not None else None
-    if isinstance(model, MixtureOfExperts):
-        experts = TaskSet(
-            train_set.name if train_set is not None else "moe",
-            [Task(n, c) for n, c in zip(model.names, model.contexts, strict=True)],
-        )
-        train_contexts: np.ndarray | None = experts.contexts
-        if train_set is None:
-            train_set = experts
-    else:
-        train_contexts = train_set.contexts if train_set is not None else None
-
-    if args.tasks is not None:
-        sets = [_named_set(name) for name in args.tasks]
-    elif train_set is not None:
-        sets = [train_set]
-        test_set = matching_test_set(train_set, config_tasks)
-        if test_set is not None:
-            sets.append(test_set)
-    else:
-        raise EnjoyError(
-            f"{where} names no finite task set (env_kwargs['tasks'] is {config_tasks!r}); "
-            f"pass --tasks (e.g. one of {available_task_sets()}) or --task"
-        )
-
-    chosen: list[Task] = []
-    for ts in sets:
-        chosen += [t for t in ts if t not in chosen]
-    if args.task is not None:
-        valid = [t.name for t in chosen]
-        unknown = [n for n in args.task if n not in valid]
-        if unknown:
-            set_names = [ts.name for ts in sets]
-            raise EnjoyError(f"unknown task {unknown[0]!r} in {set_names}; valid tasks: {valid}")
-        chosen = [t for t in chosen if t.name in args.task]
-
-    by_split: dict[str, list[Task]] = {"train": [], "test": []}
-    for t in chosen:
-        by_split["train" if _is_trained(t, train_contexts) else "test"].append(t)
-    return by_split, train_contexts
-
-
-# --------------------------------------------------------------------------------------------
-# Recording
-# --------------------------------------------------------------------------------------------
-class FrameRecorder(gym.Wrapper):
-    """Keep the ``rgb_array`` frame after each reset and step, up to ``max_frames`` frames.
-
-    Frames are kept per episode; :meth:`frames` leaves out an episode that never stepped (the
-    reset a ``DummyVecEnv`` makes after the last episode).
-
-    :param env: an env made with ``render_mode="rgb_array"``.
-    :param max_frames: the most frames kept.
-    """
-
-    def __init__(self, env: gym.Env, max_frames: int) -> None:
-        super().__init__(env)
-        self.max_frames = int(max_frames)
-        self._episodes: list[tuple[list[np.ndarray], list[int]]] = []
-        self._n_frames = 0
-
-    def _capture(self) -> None:
-        if self._episodes and self._n_frames < self.max_frames:
-            frame = self.env.render()
-            if frame is not None:
-                self._episodes[-1][0].append(np.asarray(frame, dtype=np.uint8))
-                self._n_frames += 1
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        """Reset the env and keep its first frame."""
-        out = self.env.reset(**kwargs)
-        self._episodes.append(([], [0]))
-        self._capture()
-        return out
-
-    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
-        """Step the env and keep the frame."""
-        out = self.env.step(action)
-        if self._episodes:
-            self._episodes[-1][1][0] += 1
-        self._capture()
-        return out
-
-    def frames(self) -> list[np.ndarray]:
-        """The kept frames of every episode that took at least one step, in order."""
-        return [f for frames, steps in self._episodes if steps[0] > 0 for f in frames]
-
-
-def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float) -> Path:
-    """Write ``frames`` ((H, W, 3) uint8) as a looping animated GIF with Pillow.
-
-    :raises ValueError: no frames.
-    """
-    from PIL import Image
-
-    if not frames:
-        raise ValueError(f"no frames to write to {path}")
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    duration = max(int(round(1000.0 / max(float(fps), 1e-3))), 10)
-    images[0].save(target, save_all=True, append_images=images[1:], duration=duration, loop=0)
-    return target
-
-
-class _RecordingEvaluator(MultiTaskEvaluator):
-    """A :class:`MultiTaskEvaluator` whose eval envs keep their frames."""
-
-    def __init__(self, *args: Any, max_frames: int, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.max_frames = int(max_frames)
-        self.recorders: dict[int, FrameRecorder] = {}
-
-    def make_env(self, task: Task) -> gym.Env:
-        recorder = FrameRecorder(super().make_env(task), self.max_frames)
-        self.recorders[id(task)] = recorder
-        return recorder
-
-
-# --------------------------------------------------------------------------------------------
-# Output
-# --------------------------------------------------------------------------------------------
-def format_table(result: dict[str, Any]) -> str:
-    """The per-task table and the per-split means of a :func:`main` result."""
-    names = result["task_names"]
-    width = max([4, *(len(n) for n in names)])
-    lines = [
-        f"{'task':<{width}}  split  mean_return  +/-      std  success  episodes",
-    ]
-    for i, (name, split) in enumerate(zip(names, result["task_sets"], strict=True)):
-        returns = result["returns"][i]
-        success = 100.0 * float(result["successes"][i].mean())
-        lines.append(
-            f"{name:<{width}}  {split:<5}  {returns.mean():11.2f}  +/- {returns.std():8.2f}"
-            f"  {success:6.1f}%  {returns.size:8d}"
-        )
-    lines.append("")
-    lines.append("split  tasks  mean_return  iqm_return  success")
-    for split in ("train", "test"):
-        if split in result:
-            s = result[split]
-            lines.append(
-                f"{split:<5}  {len(s['tasks']):5d}  {s['mean_return']:11.2f}  "
-                f"{s['iqm_return']:10.2f}  {100.0 * s['success_rate']:6.1f}%"
-            )
-    return "\n".join(lines)
+def _check_numbers(args: argparse.Namespace) -> None:
+    """:raises EnjoyError: a count below 1 or a negative seed."""
+    for flag, value in (
+        ("-n/--n-timesteps", args.n_timesteps),
+        ("--episodes-per-task", args.episodes_per_task),
+        ("--n-envs", args.n_envs),
+        ("--video-length", args.video_length),
+    ):
+        if value is not None and value < 1:
+            raise EnjoyError(f"{flag} must be >= 1, got {value}")
+    if args.seed < 0:
+        raise EnjoyError(f"--seed must be >= 0, got {args.seed}")
 
 
 def _shape(space: Any) -> Any:
+    """A space's shape (for a ``Dict`` space, ``{key: shape}``)."""
     if isinstance(space, gym.spaces.Dict):
         return {k: _shape(v) for k, v in space.spaces.items()}
     return getattr(space, "shape", None)
 
 
-# --------------------------------------------------------------------------------------------
-# Entry point
-# --------------------------------------------------------------------------------------------
+def _eval_envs(
+    env_id: str,
+    by_split: dict[str, list[Task]],
+    env_kwargs: dict[str, Any],
+    run: RunEnv,
+    model: Any,
+    model_path: str,
+) -> tuple[MultiTaskEvaluator, float]:
+    """The evaluator whose eval envs are played, checked against the model, and the env's
+    ``render_fps``.
+
+    :raises EnjoyError: the env cannot be built, or its spaces are not the model's.
+    """
+    splits = [s for s in ("train", "test") if by_split[s]]
+    second = by_split[splits[1]] if len(splits) > 1 else None
+    try:
+        # only its eval envs are used (play_rounds draws the episodes): one episode is enough
+        evaluator = MultiTaskEvaluator(
+            env_id, by_split[splits[0]], second, n_eval_episodes=1, env_kwargs=env_kwargs,
+            wrapper=run.wrapper,
+        )  # fmt: skip
+        probe = evaluator.make_env(evaluator.tasks[0][1])
+        env_space, env_actions = probe.observation_space, probe.action_space
+        render_fps = float(probe.metadata.get("render_fps") or 30)
+        probe.close()
+    except (ValueError, TypeError) as exc:
+        message = " ".join(str(exc).split())
+        raise EnjoyError(f"cannot build the eval env {env_id}: {message}") from None
+    model_space = getattr(model, "observation_space", None)
+    if model_space is not None and _shape(model_space) != _shape(env_space):
+        how = (
+            f"wrapped by {run.wrapper_name!r} from {run.config_path}"
+            if run.wrapper_name
+            else "unwrapped"
+        )
+        raise EnjoyError(
+            f"the model's observation shape {_shape(model_space)} does not match the env's "
+            f"{_shape(env_space)} ({env_id}, {how}): was {model_path} trained on a differently "
+            "wrapped env?"
+        )
+    model_actions = getattr(model, "action_space", None)
+    if model_actions is not None and model_actions != env_actions:
+        raise EnjoyError(
+            f"the model's action space {model_actions} does not match the env's "
+            f"{env_actions} ({env_id})"
+        )
+    return evaluator, render_fps
+
+
+def _stems(names: Sequence[str], splits: Sequence[str], tag: str) -> list[str]:
+    """File stems ``<task>-<model>`` (``<task>-<split>-<model>`` for a name in both splits)."""
+    stems = [tag_name(n) for n in names]
+    return [
+        f"{s}-{tag}" if stems.count(s) == 1 else f"{s}-{split}-{tag}"
+        for s, split in zip(stems, splits, strict=True)
+    ]
+
+
 def enjoy(args: argparse.Namespace) -> dict[str, Any]:
     """Run ``reef-enjoy`` on parsed arguments (see :func:`main`).
 
@@ -560,10 +338,8 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
 
     import torch
 
-    if args.n_episodes < 1:
-        raise EnjoyError(f"-n must be >= 1, got {args.n_episodes}")
-    if args.video_length < 1:
-        raise EnjoyError(f"--video-length must be >= 1, got {args.video_length}")
+    _check_numbers(args)
+    say: Callable[..., None] = print if args.verbose >= 1 else (lambda *_: None)
     if args.num_threads > 0:
         torch.set_num_threads(args.num_threads)
     for module in args.gym_packages:
@@ -573,90 +349,36 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
     env_id = env_name.gym_id
     if env_id not in gym.registry:
         raise EnjoyError(f"env {env_id!r} is not registered (add --gym-packages?)")
-
-    stats_path = os.path.join(log_path, env_name)
-    config_path = os.path.join(stats_path, "config.yml")
-    hyperparams = _saved_hyperparams(stats_path)
-    if hyperparams.get("normalize"):
-        raise EnjoyError(f"{config_path}: VecNormalize runs are not supported by reef-enjoy")
-    for key in ("frame_stack", "vec_env_wrapper"):
-        if hyperparams.get(key):
-            raise EnjoyError(f"{config_path}: {key} is not supported by reef-enjoy")
-    # rl_zoo3's precedence: config.yml, then args.yml (if set), then the command line
-    env_kwargs = dict(hyperparams.get("env_kwargs") or {})
-    args_path = os.path.join(stats_path, "args.yml")
-    if os.path.isfile(args_path):
-        saved_args = _read_run_yaml(args_path)
-        if saved_args.get("env_kwargs") is not None:
-            env_kwargs = dict(saved_args["env_kwargs"])
-    env_kwargs.update(args.env_kwargs or {})
-    config_tasks = env_kwargs.pop("tasks", None)
-    env_kwargs.pop("context", None)
-    if algo == "moe":  # train_experts always wraps each expert's env in ContextObservation
-        hyperparams.setdefault("env_wrapper", "reef_sb3.wrappers.ContextObservation")
-    try:
-        wrapper = get_wrapper_class(hyperparams)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise EnjoyError(f"{config_path}: bad env_wrapper: {exc}") from None
-    wrapper_name = hyperparams.get("env_wrapper")
-
-    print(f"Loading {model_path}")
+    run = run_env(algo, model_path, log_path, env_name, args.env_kwargs)
+    say(f"Loading {model_path}")
     model = load_model(algo, model_path, device=args.device)
-    by_split, _ = select_tasks(args, config_tasks, model, config_path)
+    by_split = select_tasks(args, run.tasks, model, run.config_path)
+    tasks = [(split, task) for split in ("train", "test") for task in by_split[split]]
+    names, splits = [t.name for _, t in tasks], [s for s, _ in tasks]
 
-    splits = [s for s in ("train", "test") if by_split[s]]
+    env_kwargs = dict(run.env_kwargs, render_mode="rgb_array") if args.record else run.env_kwargs
+    evaluator, render_fps = _eval_envs(env_id, by_split, env_kwargs, run, model, model_path)
+    venv: VecEnv = evaluator.make_vec_env([t for _ in range(args.n_envs) for _, t in tasks])
+    recorder = None
     if args.record:
-        env_kwargs["render_mode"] = "rgb_array"
-    eval_kwargs: dict[str, Any] = dict(
-        n_eval_episodes=args.n_episodes,
-        env_kwargs=env_kwargs,
-        wrapper=wrapper,
-        deterministic=args.deterministic,
-        seed=args.seed,
-        method=algo,
-    )
-    second = by_split[splits[1]] if len(splits) > 1 else None
-    try:
-        if args.record:
-            evaluator: MultiTaskEvaluator = _RecordingEvaluator(
-                env_id, by_split[splits[0]], second, max_frames=args.video_length, **eval_kwargs
-            )
-        else:
-            evaluator = MultiTaskEvaluator(env_id, by_split[splits[0]], second, **eval_kwargs)
-        # the env the model will see, checked against the model before any episode
-        probe = evaluator.make_env(evaluator.tasks[0][1])
-        env_space, env_action_space = probe.observation_space, probe.action_space
-        render_fps = float(probe.metadata.get("render_fps") or 30)
-        probe.close()
-    except (ValueError, TypeError) as exc:
-        message = " ".join(str(exc).split())
-        raise EnjoyError(f"cannot build the eval env {env_id}: {message}") from None
-    if isinstance(evaluator, _RecordingEvaluator):
-        evaluator.recorders.clear()
+        venv = recorder = VecFrameRecorder(venv)
+    if run.vecnormalize is not None:
+        say(f"Normalising with {run.vecnormalize}")
+        try:
+            venv = normalized(venv, run.vecnormalize, args.norm_reward)
+        except EnjoyError:
+            venv.close()
+            raise
 
-    model_space = getattr(model, "observation_space", None)
-    if model_space is not None and _shape(model_space) != _shape(env_space):
-        how = f"wrapped by {wrapper_name!r} from {config_path}" if wrapper_name else "unwrapped"
-        raise EnjoyError(
-            f"the model's observation shape {_shape(model_space)} does not match the env's "
-            f"{_shape(env_space)} ({env_id}, {how}): was {model_path} trained on a differently "
-            "wrapped env?"
-        )
-    model_actions = getattr(model, "action_space", None)
-    if model_actions is not None and model_actions != env_action_space:
-        raise EnjoyError(
-            f"the model's action space {model_actions} does not match the env's "
-            f"{env_action_space} ({env_id})"
-        )
-
-    timesteps = int(
-        model.steps_per_policy
-        if isinstance(model, MixtureOfExperts)
-        else getattr(model, "num_timesteps", 0)
-    )
-    print(
-        f"Playing {algo} on {env_id}: {len(evaluator.tasks)} tasks x {args.n_episodes} "
-        f"episodes, {'deterministic' if args.deterministic else 'stochastic'}, seed {args.seed}"
+    max_rounds = args.episodes_per_task
+    if max_rounds is None and args.n_timesteps is None:
+        max_rounds = DEFAULT_EPISODES
+    deterministic = not args.stochastic
+    limits = [f"{max_rounds} episodes per task"] if max_rounds is not None else []
+    limits += [f"{args.n_timesteps} steps"] if args.n_timesteps is not None else []
+    say(
+        f"Playing {algo} on {env_id}: {len(tasks)} tasks, at most {' or '.join(limits)}, "
+        f"{'deterministic' if deterministic else 'stochastic'}, seed {args.seed}"
     )
     # stochastic actions: numpy/torch draws, and each model's action space (epsilon-greedy)
     set_random_seed(args.seed)
@@ -664,45 +386,54 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
         if callable(getattr(member, "set_random_seed", None)):
             member.set_random_seed(args.seed)
     try:
-        result = evaluator.evaluate(model, timesteps)
+        rollouts = play_rounds(
+            model, venv, names, seed=args.seed, deterministic=deterministic,
+            max_rounds=max_rounds, budget=args.n_timesteps, n_envs=args.n_envs,
+            recorder=recorder, max_frames=args.video_length, progress=args.progress,
+        )  # fmt: skip
     finally:
-        frames_by_task: list[list[np.ndarray]] = []
-        if isinstance(evaluator, _RecordingEvaluator):
-            frames_by_task = [
-                evaluator.recorders[id(task)].frames()
-                for _, task in evaluator.tasks
-                if id(task) in evaluator.recorders
-            ]
-        evaluator.close()
-    if splits == ["test"]:  # the evaluator's first set is always called "train"
-        result["test"] = result.pop("train")
-        result["task_sets"] = ["test"] * len(result["task_names"])
-
+        venv.close()
+    timesteps = int(
+        model.steps_per_policy
+        if isinstance(model, MixtureOfExperts)
+        else getattr(model, "num_timesteps", 0)
+    )
+    result = summarize(names, splits, rollouts, timesteps)
     print(format_table(result))
+    env_steps = int(rollouts.lengths.sum())
+    say(f"Played {rollouts.returns.shape[1]} episodes per task, {env_steps} env steps")
 
+    tag = model_tag(model_path)
+    stems = _stems(names, splits, tag)
     videos: dict[str, str] = {}
     if args.record:
-        video_dir = Path(args.output_folder or os.path.join(log_path, "videos"))
-        names, task_splits = result["task_names"], result["task_sets"]
-        stems = [tag_name(n) for n in names]
-        for i, (name, split) in enumerate(zip(names, task_splits, strict=True)):
-            stem = stems[i] if stems.count(stems[i]) == 1 else f"{stems[i]}-{split}"
-            frames = frames_by_task[i]
+        video_dir = Path(args.output_folder or Path(log_path) / "videos")
+        for name, stem, frames in zip(names, stems, rollouts.frames, strict=True):
             if not frames:
                 raise EnjoyError(f"{env_id} returned no rgb_array frames for task {name!r}")
-            path = write_gif(frames, video_dir / f"{stem}.gif", render_fps)
+            path = write_video(
+                frames, video_dir / f"{stem}.{args.video_format}", render_fps, args.video_format
+            )
             videos[name] = str(path)
-            print(f"Saved video of {name} ({len(frames)} frames): {path}")
+            say(f"Saved video of {name} ({len(frames)} frames): {path}")
+    reward_logs: dict[str, str] = {}
+    if args.reward_log:
+        reward_logs = write_reward_log(args.reward_log, stems, result, rollouts, env_id)
+        say(f"Saved the episodes' rewards to {args.reward_log}")
 
     result.update(
         algo=algo,
         env_id=env_id,
         model_path=model_path,
+        model=tag,
         run_dir=log_path,
-        n_episodes=args.n_episodes,
-        deterministic=args.deterministic,
+        n_episodes=int(rollouts.returns.shape[1]),
+        n_timesteps=args.n_timesteps,
+        env_steps=env_steps,
+        deterministic=deterministic,
         seed=args.seed,
         videos=videos,
+        reward_logs=reward_logs,
     )
     return result
 
@@ -710,11 +441,15 @@ def enjoy(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Parse ``argv`` (default ``sys.argv[1:]``), roll out, print the table; return the results.
 
-    The result is :meth:`MultiTaskEvaluator.evaluate`'s dict (``task_names``, ``task_sets``,
-    ``returns`` / ``successes`` / ``lengths`` of shape (n_tasks, n_episodes), and per split
-    ``iqm_return``, ``mean_return``, ``success_rate`` and ``tasks``), plus ``algo``,
-    ``env_id``, ``model_path``, ``run_dir``, ``n_episodes``, ``deterministic``, ``seed`` and
-    ``videos`` (``{task name: GIF path}``).
+    The result is :func:`~reef_sb3.zoo.enjoy_play.summarize`'s dict, the layout of
+    :meth:`MultiTaskEvaluator.evaluate` (``timesteps``: the model's training steps;
+    ``task_names``, ``task_sets``; ``returns`` / ``successes`` / ``lengths`` of shape
+    (n_tasks, n_episodes); per split ``iqm_return``, ``mean_return``, ``success_rate`` and
+    ``tasks``), plus ``algo``, ``env_id``, ``model_path``, ``model`` (``final``, ``best`` or
+    ``checkpoint-<steps>``), ``run_dir``, ``n_episodes`` (played per task), ``n_timesteps``
+    (the ``-n`` budget or None), ``env_steps`` (played in all), ``deterministic``, ``seed``,
+    ``videos`` (``{task name: video path}``) and ``reward_logs`` (``{task name: Monitor
+    file}``).
 
     Errors exit with code 2 and a one-line message on stderr. Use
     :func:`reef_sb3.enjoy.main` as a console script: it returns None, whereas a returned dict

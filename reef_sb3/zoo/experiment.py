@@ -36,7 +36,8 @@ from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.vec_env import VecEnv
 
 from reef_sb3.evaluation import MultiTaskEvalCallback
-from reef_sb3.moe import finite_tasks
+from reef_sb3.files import write_atomically, write_json_atomically
+from reef_sb3.tasks import as_task_set
 from reef_sb3.zoo.algos import ALGOS
 from reef_sb3.zoo.tuning import TuningMixin
 
@@ -72,25 +73,6 @@ class StopOnSignal(BaseCallback):
         if isinstance(freq, TrainFreq) and freq.unit == TrainFrequencyUnit.STEP:
             return self.model.num_timesteps % (freq.frequency * self.model.n_envs) != 0
         return False
-
-
-def _write_atomically(path: str, write: Any) -> None:
-    """``write(tmp)`` to ``path + ".tmp"``, then rename it to ``path``: a crash or a full disk
-    leaves either the old file or the new one, never a truncated one (a stray ``.tmp`` at
-    most)."""
-    tmp = path + ".tmp"
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def _write_json_atomically(path: str, data: Any) -> None:
-    """``data`` as indented JSON into ``path``, by :func:`_write_atomically`."""
-    text = json.dumps(data, indent=2) + "\n"
-    _write_atomically(path, lambda tmp: Path(tmp).write_text(text))
 
 
 def monitor_sizes(run_dir: str) -> dict[str, int]:
@@ -159,20 +141,20 @@ class ReplayCheckpointCallback(CheckpointCallback):
         buffer = None
         if getattr(self.model, "replay_buffer", None) is not None:
             buffer = self._checkpoint_path("replay_buffer_", "pkl")
-            _write_atomically(buffer, self.model.save_replay_buffer)
+            write_atomically(buffer, self.model.save_replay_buffer)
             files[os.path.basename(buffer)] = os.path.getsize(buffer)
         vec_normalize = self.model.get_vec_normalize_env()
         if vec_normalize is not None:
             stats = self._checkpoint_path("vecnormalize_", "pkl")
-            _write_atomically(stats, vec_normalize.save)
+            write_atomically(stats, vec_normalize.save)
             files[os.path.basename(stats)] = os.path.getsize(stats)
         manifest = {
             "num_timesteps": int(self.model.num_timesteps),
             "files": files,
             "monitors": monitor_sizes(self.save_path),
         }
-        _write_json_atomically(checkpoint_manifest(path), manifest)
-        _write_atomically(path, self.model.save)
+        write_json_atomically(checkpoint_manifest(path), manifest)
+        write_atomically(path, self.model.save)
         if buffer is not None:
             self.drop_buffers(keep=buffer)
         if self.verbose >= 1:
@@ -202,7 +184,7 @@ class ReplayCheckpointCallback(CheckpointCallback):
                 state = json.loads(Path(manifest).read_text())
                 if os.path.basename(old) in state["files"]:
                     state["files"][os.path.basename(old)] = None  # superseded, deleted
-                    _write_json_atomically(manifest, state)
+                    write_json_atomically(manifest, state)
         self._buffers = [keep] if keep else []
 
 
@@ -343,7 +325,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         from reef_sb3.vec_env import make_task_vec_env
 
         env_kwargs = dict(self.eval_env_kwargs if eval_env else self.env_kwargs)
-        tasks = finite_tasks(env_kwargs.pop("tasks"))
+        tasks = as_task_set(env_kwargs.pop("tasks"))
         return make_task_vec_env(
             self.env_name.gym_id, list(tasks), seed=self.seed, env_kwargs=env_kwargs
         )
@@ -355,7 +337,7 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         rl_zoo3 builds (or loads) with these keyword arguments."""
         hyperparams = super()._preprocess_action_noise(hyperparams, saved_hyperparams, env)
         if self.algo == "moe" and not self.optimize_hyperparameters:
-            hyperparams = {**hyperparams, "tasks": finite_tasks(self.env_kwargs["tasks"])}
+            hyperparams = {**hyperparams, "tasks": as_task_set(self.env_kwargs["tasks"])}
         return hyperparams
 
     def _check_keys(self, algo: type, hyperparams: dict[str, Any]) -> None:
@@ -522,7 +504,7 @@ def finish_from_checkpoint(
     if normalize and os.path.exists(stats):
         shutil.copyfile(stats, os.path.join(run_dir, env_name, "vecnormalize.pkl"))
     ReplayCheckpointCallback(1, run_dir).drop_buffers()
-    _write_atomically(
+    write_atomically(
         os.path.join(run_dir, f"{env_name}.zip"), lambda path: shutil.copyfile(checkpoint, path)
     )
     Path(run_dir, INTERRUPTED_FILE).unlink(missing_ok=True)

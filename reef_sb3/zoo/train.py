@@ -20,7 +20,6 @@ import argparse
 import glob
 import os
 import sys
-from pathlib import Path
 from typing import Any
 
 from reef_sb3.safe_yaml import load_run_yaml
@@ -30,9 +29,7 @@ from reef_sb3.zoo.experiment import (
     finish_from_checkpoint,
     latest_checkpoint,
 )
-
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "zoo_configs"
-"""The repository's ``zoo_configs/`` (rl_zoo3 YAML per algorithm, keyed by env id)."""
+from reef_sb3.zoo_configs import CONFIG_DIR
 
 
 class RunFinished(Exception):
