@@ -357,6 +357,7 @@ def _run_locked(job: Job, base: dict[str, Any]) -> dict[str, Any]:
             return _mark_done(job, runs[-1], started, how)
         return {**base, "status": "failed", "error": "reef-train left no final model"}
     if status in (130, 143):
+        _STOP.append(status - 128)  # the signal reached reef-train: this worker starts no more
         return {**base, "status": "interrupted"}
     return {**base, "status": "failed", "error": f"reef-train exit status {status}"}
 
@@ -365,10 +366,17 @@ def _run_locked(job: Job, base: dict[str, Any]) -> dict[str, Any]:
 def _worker_init() -> None:
     """Local workers: one torch thread; SIGINT/SIGTERM outside training only set a flag (the
     worker then starts no new run; inside ``learn`` reef-train's handler saves a checkpoint),
-    so that a signal never kills a worker while it writes files."""
+    so that a signal never kills a worker while it writes files. On Linux a worker also gets
+    SIGTERM when the process that started it dies (``prctl(PR_SET_PDEATHSIG)``), so that a
+    killed ``reef-experiment`` leaves no worker running the rest of the grid on its own."""
     import torch
 
     torch.set_num_threads(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
     def on_signal(signum: int, frame: Any) -> None:
         _STOP.append(signum)
