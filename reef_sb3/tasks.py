@@ -57,7 +57,6 @@ __all__ = [
     "auv_task_set",
     "available_task_sets",
     "check_finite",
-    "grid_task_set",
     "resolve_tasks",
     "task_set",
     "test_set_for",
@@ -87,19 +86,6 @@ DYNAMIC_CURRENT_VARIATION: Mapping[str, float] = MappingProxyType({"tau": 30.0, 
 """The current variation of ``reef_auv/dynamic`` (fields of
 ``reef_sb3.envs.currents.CurrentVariation``): an Ornstein-Uhlenbeck deviation of each
 horizontal component around the task's mean, time constant 30 s, stationary std 0.25 m/s."""
-
-# Compass bearings [deg] of the directions a current flows *towards* (0 = north = +y,
-# 90 = east = +x, clockwise), as used by the AUV task sets.
-_BEARINGS: dict[str, float] = {
-    "north": 0.0,
-    "north_east": 45.0,
-    "east": 90.0,
-    "south_east": 135.0,
-    "south": 180.0,
-    "south_west": 225.0,
-    "west": 270.0,
-    "north_west": 315.0,
-}
 
 _TASK_SET_DIR = "task_sets"
 
@@ -526,7 +512,9 @@ class CurrentSampler:
 # Built-in task sets
 # --------------------------------------------------------------------------------------------
 def auv_task_set(split: str = "train", magnitude: float = DEFAULT_CURRENT) -> TaskSet:
-    """The paper's AUV task sets, generated for any current ``magnitude`` [m/s], and ours.
+    """The built-in AUV task set ``reef_auv/<split>`` (its YAML file, the one copy: ``train``,
+    ``test`` or ``dynamic``) with every non-zero horizontal current rescaled to ``magnitude``
+    [m/s], its direction kept (the files hold the paper's 0.5 m/s).
 
     - ``"train"`` (20): currents {north, east, south, west, none} x one type of interest;
     - ``"test"`` (17): currents {north_east, south_east, north_west, south_west} x one type,
@@ -535,44 +523,26 @@ def auv_task_set(split: str = "train", magnitude: float = DEFAULT_CURRENT) -> Ta
       varying within each episode (option ``current_variation`` =
       :data:`DYNAMIC_CURRENT_VARIATION`).
 
-    Names are ``"<current>/<type>"``; N = +y, E = +x. ``task_set("reef_auv/train")`` reads the
-    YAML copy of ``auv_task_set("train")`` shipped with the package (likewise the others).
+    Names are ``"<current>/<type>"``; N = +y, E = +x.
+
+    :raises ValueError: an unknown split, a ``magnitude`` that is negative or above
+        :data:`AUV_MAX_CURRENT`.
     """
-    options: dict[str, Any] = {}
-    if split in ("train", "dynamic"):
-        currents = ["north", "east", "south", "west", "none"]
-        organisms: list[str] = list(ORGANISM_TYPES)
-        extra: list[tuple[str, str]] = []
-        if split == "dynamic":
-            options = {"current_variation": dict(DYNAMIC_CURRENT_VARIATION)}
-    elif split == "test":
-        currents = ["north_east", "south_east", "north_west", "south_west"]
-        organisms = list(ORGANISM_TYPES)
-        extra = [("none", "all")]
-    else:
+    if split not in ("train", "test", "dynamic"):
         raise ValueError(f"split must be 'train', 'test' or 'dynamic', got {split!r}")
-    pairs = [(c, o) for c in currents for o in organisms] + extra
+    if not 0.0 <= float(magnitude) <= AUV_MAX_CURRENT:
+        raise ValueError(f"magnitude must be in [0, {AUV_MAX_CURRENT}] m/s, got {magnitude!r}")
+    base = task_set(f"reef_auv/{split}")
+    if magnitude == DEFAULT_CURRENT:
+        return base
     tasks = []
-    for cur, org in pairs:
-        if cur == "none":
-            vec = np.zeros(3, np.float32)
-        else:
-            vec = current_vector(magnitude, _BEARINGS[cur])
-        mask, _ = _organism_mask(org)
-        tasks.append(Task(f"{cur}/{org}", np.concatenate([vec, mask]), options))
-    return TaskSet(f"reef_auv/{split}", tasks)
-
-
-def grid_task_set(split: str = "train") -> TaskSet:
-    """The paper's Minigrid task sets: train {red, green, yellow, grey}, test {blue, purple};
-    contexts are one-hot over :data:`GRID_COLOURS`."""
-    colours = {"train": ["red", "green", "yellow", "grey"], "test": ["blue", "purple"]}
-    if split not in colours:
-        raise ValueError(f"split must be 'train' or 'test', got {split!r}")
-    eye = np.eye(len(GRID_COLOURS), dtype=np.float32)
-    return TaskSet(
-        f"reef_grid/{split}", [Task(c, eye[GRID_COLOURS.index(c)]) for c in colours[split]]
-    )
+    for task in base:
+        context = task.context.copy()
+        speed = float(np.hypot(*context[:2]))
+        if speed > 0:
+            context[:2] *= magnitude / speed
+        tasks.append(Task(task.name, context, task.options))
+    return TaskSet(base.name, tasks, description=base.description)
 
 
 @lru_cache(maxsize=1)

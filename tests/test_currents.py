@@ -23,7 +23,6 @@ from reef_sb3.tasks import (
     DYNAMIC_CURRENT_VARIATION,
     Task,
     TaskSet,
-    auv_task_set,
     available_task_sets,
     task_set,
 )
@@ -275,7 +274,6 @@ def test_a_task_option_overrides_the_envs_variation_for_its_episodes():
 def test_the_dynamic_task_set_is_the_train_set_with_the_variation():
     dynamic, train = task_set("reef_auv/dynamic"), task_set("reef_auv/train")
     assert "reef_auv/dynamic" in available_task_sets()
-    assert dynamic == auv_task_set("dynamic")  # the YAML file is the generator's
     assert dynamic.names == train.names and np.array_equal(dynamic.contexts, train.contexts)
     assert all(t.options == {"current_variation": dict(DYNAMIC_CURRENT_VARIATION)} for t in dynamic)
     assert dynamic[0] != train[0] and len({dynamic[0], train[0]}) == 2  # options count

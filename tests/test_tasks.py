@@ -17,7 +17,6 @@ from reef_sb3.tasks import (
     auv_task_set,
     available_task_sets,
     check_finite,
-    grid_task_set,
     resolve_tasks,
     task_set,
     validate_context,
@@ -45,12 +44,6 @@ def test_builtin_sizes(name, n_tasks, dim):
     assert ts.context_dim == dim
     assert ts.contexts.shape == (n_tasks, dim) and ts.contexts.dtype == np.float32
     assert len(set(ts.names)) == n_tasks
-
-
-@pytest.mark.parametrize("split", ["train", "test"])
-def test_yaml_files_equal_the_generators(split):
-    assert task_set(f"reef_auv/{split}") == auv_task_set(split)
-    assert task_set(f"reef_grid/{split}") == grid_task_set(split)
 
 
 def test_auv_train_contexts():
@@ -92,8 +85,14 @@ def test_grid_sets_use_the_papers_colour_order():
 def test_auv_task_set_other_magnitude():
     ts = auv_task_set("test", magnitude=1.0)
     assert np.hypot(*ts.get("south_west/red").context[:2]) == pytest.approx(1.0, abs=1e-6)
+    base = task_set("reef_auv/test")
+    np.testing.assert_allclose(ts.contexts[:, :2], 2 * base.contexts[:, :2], atol=1e-6)
+    np.testing.assert_array_equal(ts.contexts[:, 2:], base.contexts[:, 2:])  # c_z and masks
+    assert auv_task_set("train") == task_set("reef_auv/train")  # the file, at 0.5 m/s
     with pytest.raises(ValueError, match="split"):
         auv_task_set("validation")
+    with pytest.raises(ValueError, match="magnitude must be in"):
+        auv_task_set("train", magnitude=6.0)
 
 
 def test_unknown_task_set_lists_valid_names():
