@@ -81,7 +81,6 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import gymnasium as gym
-from rl_zoo3.utils import StoreDict
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -99,6 +98,7 @@ from reef_sb3.zoo.enjoy_run import EnjoyError, RunEnv, find_run, load_model, mod
 from reef_sb3.zoo.enjoy_run import _infer_env_name as _infer_env_name  # deploy/run.py
 from reef_sb3.zoo.enjoy_run import _saved_hyperparams as _saved_hyperparams  # deploy, tests
 from reef_sb3.zoo.enjoy_tasks import select_tasks
+from reef_sb3.zoo.parsers import parser_of
 from reef_sb3.zoo.video import VIDEO_FORMATS, VecFrameRecorder, write_video
 
 __all__ = ["EnjoyError", "build_parser", "enjoy", "find_run", "load_model", "main"]
@@ -131,50 +131,13 @@ _HELP = {
 }
 
 
-class _ParserTaken(Exception):
-    """Raised in place of rl_zoo3's ``parse_args`` once its parser is taken."""
-
-
-class _CheckedStoreDict(StoreDict):
-    """rl_zoo3's ``StoreDict`` (``key:value`` pairs, each value ``eval``'d) with a one-line
-    argparse error for a value that does not evaluate."""
-
-    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None) -> None:
-        try:
-            super().__call__(parser, namespace, values, option_string)
-        except Exception as exc:  # eval raises anything
-            raise argparse.ArgumentError(
-                self,
-                f"{' '.join(values)}: a value is not a Python expression ({exc}); quote "
-                "strings, e.g. key:\"'text'\"",
-            ) from None
-
-
 def zoo_enjoy_parser() -> argparse.ArgumentParser:
-    """rl_zoo3's own ``enjoy`` parser (every flag, with its defaults and actions).
-
-    rl_zoo3 builds it inside :func:`rl_zoo3.enjoy.enjoy` and exposes no function for it, so
-    ``enjoy`` is called with ``parse_args`` replaced, for the call, by one that hands back the
-    parser; nothing of ``enjoy`` runs. ``--algo``'s choices are rl_zoo3's ``ALGOS``, ``ddqn``
-    and ``moe`` included (:mod:`reef_sb3.zoo.algos`).
-    """
+    """rl_zoo3's own ``enjoy`` parser (:func:`reef_sb3.zoo.parsers.parser_of`): every flag,
+    with its defaults and actions. ``--algo``'s choices are rl_zoo3's ``ALGOS``, ``ddqn`` and
+    ``moe`` included (:mod:`reef_sb3.zoo.algos`)."""
     import rl_zoo3.enjoy
 
-    taken: list[argparse.ArgumentParser] = []
-    parse_args = argparse.ArgumentParser.parse_args
-
-    def take(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> Any:
-        taken.append(self)
-        raise _ParserTaken
-
-    argparse.ArgumentParser.parse_args = take  # type: ignore[method-assign]
-    try:
-        rl_zoo3.enjoy.enjoy()
-    except _ParserTaken:
-        pass
-    finally:
-        argparse.ArgumentParser.parse_args = parse_args  # type: ignore[method-assign]
-    return taken[0]
+    return parser_of(rl_zoo3.enjoy.enjoy)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -196,9 +159,6 @@ def build_parser() -> argparse.ArgumentParser:
     flags = parser._option_string_actions
     for flag, text in _HELP.items():
         flags[flag].help = text
-    for action in parser._actions:
-        if isinstance(action, StoreDict):
-            action.__class__ = _CheckedStoreDict
 
     own = parser.add_argument_group("reef-enjoy's own flags: the run, tasks, episodes, videos")
     own.add_argument(

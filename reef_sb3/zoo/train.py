@@ -20,7 +20,7 @@ import argparse
 import glob
 import os
 import sys
-from typing import Any
+from typing import Any, NoReturn
 
 from reef_sb3.safe_yaml import load_run_yaml
 from reef_sb3.zoo.experiment import (
@@ -29,6 +29,7 @@ from reef_sb3.zoo.experiment import (
     finish_from_checkpoint,
     latest_checkpoint,
 )
+from reef_sb3.zoo.parsers import parser_of
 from reef_sb3.zoo_configs import CONFIG_DIR
 
 
@@ -49,58 +50,18 @@ def _absolute_conf(argv: list[str]) -> list[str]:
     return argv
 
 
-class _ParserTaken(Exception):
-    """Raised in place of rl_zoo3's ``parse_args`` once its parser is taken."""
-
-
-class _CheckedStoreDict(argparse.Action):
-    """rl_zoo3's ``StoreDict`` (``key:value`` pairs, each value ``eval``'d) that names the
-    flag and the pair it cannot evaluate."""
-
-    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None):
-        pairs = {}
-        for pair in values:
-            key, _, value = pair.partition(":")
-            try:
-                pairs[key] = eval(value)
-            except Exception as error:
-                raise ConfigError(
-                    f"{option_string} {pair}: the value is not a Python expression ({error}); "
-                    "quote strings, e.g. tasks:\"'reef_grid/train'\""
-                ) from None
-        setattr(namespace, self.dest, pairs)
-
-
 def zoo_parser() -> argparse.ArgumentParser:
-    """rl_zoo3's own ``train`` parser (every flag, with its defaults and actions; its
-    ``key:value`` flags say which pair does not evaluate, see :class:`_CheckedStoreDict`).
-
-    rl_zoo3 builds it inside :func:`rl_zoo3.train.train` and exposes no function for it, so
-    ``train`` is called with ``parse_args`` replaced, for the call, by one that hands back the
-    parser; nothing of the training runs.
-    """
+    """rl_zoo3's own ``train`` parser (:func:`reef_sb3.zoo.parsers.parser_of`), whose errors
+    are :class:`ConfigError` (one line, exit 2) instead of argparse's usage and exit."""
     import rl_zoo3.train
 
-    taken: list[argparse.ArgumentParser] = []
-    parse_args = argparse.ArgumentParser.parse_args
+    parser = parser_of(rl_zoo3.train.train)
 
-    def take(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> Any:
-        taken.append(self)
-        raise _ParserTaken
+    def error(message: str) -> NoReturn:
+        raise ConfigError(message)
 
-    argparse.ArgumentParser.parse_args = take  # type: ignore[method-assign]
-    try:
-        rl_zoo3.train.train()
-    except _ParserTaken:
-        pass
-    finally:
-        argparse.ArgumentParser.parse_args = parse_args  # type: ignore[method-assign]
-    from rl_zoo3.utils import StoreDict
-
-    for action in taken[0]._actions:
-        if isinstance(action, StoreDict):
-            action.__class__ = _CheckedStoreDict
-    return taken[0]
+    parser.error = error  # type: ignore[method-assign]
+    return parser
 
 
 def _has(argv: list[str], *flags: str) -> bool:
