@@ -63,6 +63,9 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     ),
     "lr-decay": ({}, {"learning_rate": "decay"}),
     "polyak": ({}, {"tau": 0.005, "target_update_interval": 1}),
+    "train-freq-1": ({}, {"train_freq": 1}),
+    "gamma-0.995": ({}, {"gamma": 0.995}),
+    "explore-0.3": ({}, {"exploration_fraction": 0.3}),
 }
 """Variant name -> (env_kwargs changes, hyperparameter changes) over the config."""
 

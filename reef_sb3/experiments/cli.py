@@ -4,7 +4,8 @@
 (cDDQN: one ``reef-train --algo ddqn`` per seed; MoE: one ``reef-train --algo moe`` per seed)
 into ``--out`` (default ``experiments/<NAME>-<preset>``); re-running it skips finished runs and
 resumes or restarts unfinished ones. ``reef-experiment report ...`` is
-:func:`reef_sb3.experiments.report.main`.
+:func:`reef_sb3.experiments.report.main`; ``reef-experiment generalise DIR ...`` (an AUV
+experiment's policies on a grid of currents) is :func:`reef_sb3.experiments.generalise.main`.
 
 Exit status: 0 all runs done, 1 some runs failed, 2 bad input, 130/143 stopped by SIGINT/SIGTERM
 (re-run the command to continue).
@@ -30,7 +31,7 @@ def _seeds(values: list[str]) -> int | list[int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (subcommands ``run`` and ``report``)."""
+    """The argument parser (subcommands ``run``, ``report`` and ``generalise``)."""
     parser = argparse.ArgumentParser(
         prog="reef-experiment",
         description=__doc__,
@@ -68,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--address", help="Ray cluster address (--backend ray; default local)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("report", help="aggregate and plot an experiment's results", add_help=False)
+    sub.add_parser(
+        "generalise",
+        help="evaluate an AUV experiment's policies on a grid of currents",
+        add_help=False,
+    )
     return parser
 
 
@@ -114,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"reef-experiment: error: report is not available ({error})", file=sys.stderr)
             return 2
         return int(report_main(argv[1:]) or 0)
+    if argv and argv[0] == "generalise":
+        from reef_sb3.experiments.generalise import main as generalise_main
+
+        return generalise_main(argv[1:])
     args = build_parser().parse_args(argv)
     return run_command(args)
 

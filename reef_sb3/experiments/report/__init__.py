@@ -59,9 +59,6 @@ from reef_sb3.experiments.report.stats import (
     probability_of_improvement,
 )
 
-_save = save_figure
-"""The former module's private name, imported by :mod:`reef_sb3.experiments.generalise_plots`."""
-
 __all__ = [
     "CDDQN",
     "FIGURE_FORMATS",
