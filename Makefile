@@ -29,8 +29,8 @@ run: install
 # (5,000 bootstrap repetitions), copied to docs/figures/.
 EXPERIMENT := $(OUT)/minigrid-fixed-quick
 figures: install
-	$(PY) -m reef_sb3.experiment run minigrid-fixed --preset quick --out $(EXPERIMENT) --workers 2
-	$(PY) -m reef_sb3.experiment report $(EXPERIMENT) --reps 5000
+	$(PY) -m reef_sb3.experiments run minigrid-fixed --preset quick --out $(EXPERIMENT) --workers 2
+	$(PY) -m reef_sb3.experiments report $(EXPERIMENT) --reps 5000
 	mkdir -p docs/figures
 	cp $(EXPERIMENT)/report/*.png $(EXPERIMENT)/report/summary.md docs/figures/
 

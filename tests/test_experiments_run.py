@@ -21,7 +21,7 @@ TINY = ["--steps", "300", "--seeds", "2", "--eval-freq", "150", "--episodes", "1
 
 
 def cli(*args: str, wait: bool = True) -> subprocess.CompletedProcess | subprocess.Popen:
-    command = [sys.executable, "-m", "reef_sb3.experiment", *args, "--no-progress"]
+    command = [sys.executable, "-m", "reef_sb3.experiments", *args, "--no-progress"]
     if wait:
         return subprocess.run(command, capture_output=True, text=True, timeout=300)
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
