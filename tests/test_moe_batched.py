@@ -305,6 +305,9 @@ def test_a_partly_filled_buffer_pickles_only_its_rows(tmp_path):
     trainer = BatchedExperts("MlpPolicy", grid_env(), TASKS, buffer_size=5000, learning_starts=50,
                              policy_kwargs={"net_arch": [16]})  # fmt: skip
     trainer.learn(200)
+    state = trainer.replay_buffer.__getstate__()  # what pickle writes: views, not copies
+    assert state["observations"].shape[0] == 200
+    assert np.shares_memory(state["observations"], trainer.replay_buffer.observations)
     trainer.save_replay_buffer(tmp_path / "buffer.pkl")
     row_bytes = trainer.replay_buffer.observations[0].nbytes * 2  # obs and next obs
     assert (tmp_path / "buffer.pkl").stat().st_size < 250 * row_bytes  # 200 rows, not 5000

@@ -180,12 +180,15 @@ class ExpertReplayBuffer(ReplayBuffer):
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickle (SB3's ``save_replay_buffer``) only the rows written so far: a checkpoint at
-        step k of a budget-sized buffer holds k rows, not the budget's zeros."""
+        step k of a budget-sized buffer holds k rows, not the budget's zeros. The rows are
+        views (leading rows of a C-contiguous array are contiguous), which pickle protocol 5
+        writes without a copy: a checkpoint needs no second buffer's worth of memory (with a
+        copy, the fixed grid's 4 experts x 1M steps ran out of 24 GB at 600k steps)."""
         state = dict(vars(self))
         if not self.full:
             for key in self._ARRAYS:
                 if isinstance(state.get(key), np.ndarray):
-                    state[key] = state[key][: self.pos].copy()
+                    state[key] = state[key][: self.pos]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
