@@ -1,5 +1,6 @@
-"""``reef-experiment generalise``: a tiny trained AUV experiment on a grid of currents, the
-results files, the figures and a summary consistent with them, re-runs, and the errors."""
+"""``reef-experiment generalise`` and ``transfer``: a tiny trained AUV experiment on a grid of
+currents and on ``reef_auv/dynamic`` paired with its training set, the results files, the
+figures and summaries consistent with them, the paired episodes, re-runs, and the errors."""
 
 from __future__ import annotations
 
@@ -12,11 +13,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rliable import metrics
 
-from reef_sb3.evaluation import load_results
+from reef_sb3.evaluation import MultiTaskEvaluator, load_results
+from reef_sb3.evaluation.seeding import EPISODE_SEEDING, episode_seeds
 from reef_sb3.experiments.cli import main
+from reef_sb3.experiments.generalise import iqm_differences
 from reef_sb3.experiments.runner import make_plan, prepare, run_job
+from reef_sb3.experiments.transfer import paired_difference
+from reef_sb3.tasks import TaskSet, task_set
 
 # 0.5 m/s and 1 m/s towards N, E, S, W, and still water: 9 cells x 4 types
 GRID = ["--magnitudes", "0", "0.5", "1", "--directions-step", "90", "--episodes", "1"]
@@ -175,3 +181,123 @@ def test_bad_input_is_one_line_and_exit_status_2(experiment, tmp_path, capsys):
         assert re.search(r"must lie in \[0, 5\] m/s .* got \[-?[0-9.]+\]", message)
     assert "divisor of 360" in error(capsys, str(experiment), "--directions-step", "7")
     assert "--episodes must be >= 1" in error(capsys, str(experiment), "--episodes", "0")
+
+
+# -- reef-experiment transfer: the training set and a paired set ------------------------------
+DYNAMIC = ["--tasks", "reef_auv/dynamic", "--episodes", "2", "--reps", "200"]
+
+
+@pytest.fixture(scope="module")
+def transferred(experiment) -> Path:
+    assert main(["transfer", str(experiment), *DYNAMIC, "--workers", "2"]) == 0
+    return experiment / "transfer-reef_auv-dynamic"
+
+
+def table_row(summary: str, label: str) -> list[str]:
+    """The cells of the summary's table row that starts with ``label``."""
+    row = next(line for line in summary.splitlines() if line.startswith(f"| {label} |"))
+    return [cell.strip() for cell in row.strip("|").split("|")]
+
+
+def point(cell: str) -> float:
+    """The point value of a ``value [low, high]`` cell."""
+    return float(cell.split("[")[0])
+
+
+def test_transfer_summary_agrees_with_the_results_files(transferred):
+    train, dynamic = task_set("reef_auv/train"), task_set("reef_auv/dynamic")
+    assert TaskSet.from_yaml(transferred / "tasks.yaml") == dynamic
+    for ext in ("png", "pdf"):
+        assert (transferred / f"transfer_iqm.{ext}").stat().st_size > 10_000
+    summary = (transferred / "summary.md").read_text()
+    scores = {}
+    for method, label in (("cddqn", "cDDQN"), ("moe", "MoE")):
+        runs = [load_results(transferred / f"{method}_seed_{s}.npz") for s in (0, 1)]
+        for r in runs:
+            assert r.returns.shape == (1, 40, 2)
+            assert r.names("train") == r.names("test") == list(train.names)
+            assert np.array_equal(r.contexts[:20], r.contexts[20:])  # same mean currents
+        scores[method] = {
+            s: np.stack([r.task_means(s)[-1] for r in runs]) for s in ("train", "test")
+        }
+        cells = table_row(summary, label)
+        constant, varying = (metrics.aggregate_iqm(scores[method][s]) for s in ("train", "test"))
+        assert cells[1] == "2"
+        assert point(cells[2]) == approx3(constant) and point(cells[3]) == approx3(varying)
+        assert point(cells[4]) == approx3(varying - constant)
+        for cell in cells[2:5]:
+            low, high = (float(x) for x in cell.split("[")[1].rstrip("]").split(","))
+            assert low <= point(cell) <= high
+        rates = [np.mean([r.scores(s, "successes") for r in runs]) for s in ("train", "test")]
+        assert [float(c) for c in cells[6:8]] == pytest.approx(rates, abs=5e-4)
+    difference = table_row(summary, "cDDQN − MoE")
+    for column, split in ((2, "train"), (3, "test")):
+        iqms = [metrics.aggregate_iqm(scores[m][split]) for m in ("cddqn", "moe")]
+        assert point(difference[column]) == approx3(iqms[0] - iqms[1])
+    with (transferred / "tasks.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 20
+    for row in rows:
+        j = train.names.index(row["task"])
+        for split in ("train", "test"):
+            expected = metrics.aggregate_iqm(scores[row["method"]][split][:, j : j + 1])
+            assert float(row[f"iqm_{split}"]) == pytest.approx(expected, rel=1e-5, abs=1e-3)
+
+
+def test_transfer_pairs_episodes_by_seed_and_organisms(transferred):
+    r = load_results(transferred / "moe_seed_0.npz")
+    seeds = {
+        s: episode_seeds(int(r.eval_seed), r.names(s), r.n_episodes) for s in ("train", "test")
+    }
+    assert r.episode_seeding == EPISODE_SEEDING and np.array_equal(seeds["train"], seeds["test"])
+    # the evaluator's envs: episode 0 of north/red in both sets, side by side in one batch
+    train, dynamic = task_set("reef_auv/train"), task_set("reef_auv/dynamic")
+    evaluator = MultiTaskEvaluator("ReefAUV-v0", train, dynamic, n_eval_episodes=1)
+    pair = [train.get("north/red"), dynamic.get("north/red")]
+    venv = evaluator.make_vec_env(pair)
+    seed = int(evaluator.episode_seeds[train.names.index("north/red"), 0])
+    assert seed == int(evaluator.episode_seeds[20 + dynamic.names.index("north/red"), 0])
+    venv.seed([seed, seed])
+    venv.reset()
+    fields = venv.unwrapped.organisms
+    assert np.array_equal(fields.x[0], fields.x[1]) and np.array_equal(fields.y[0], fields.y[1])
+    for _ in range(5):
+        venv.step(np.zeros(2, dtype=np.int64))
+    constant, varying = venv.get_attr("context")
+    assert np.allclose(constant[:3], [0.0, 0.5, 0.0]) and not np.allclose(varying[:2], [0.0, 0.5])
+    venv.close()
+
+
+def test_transfer_rerun_and_bad_input(transferred, experiment, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["transfer", str(experiment), *DYNAMIC]) == 0
+    assert capsys.readouterr().out.count("already evaluated") == 4
+
+    def transfer_error(*argv: str) -> str:
+        capsys.readouterr()
+        assert main(["transfer", str(experiment), *argv]) == 2
+        message = capsys.readouterr().err.strip()
+        assert message.startswith("reef-experiment transfer: error: ") and "\n" not in message
+        return message
+
+    assert "unknown task set 'nope' for --tasks" in transfer_error("--tasks", "nope")
+    assert "contexts of length 6, not ReefAUV-v0's 7" in transfer_error(
+        "--tasks", "reef_grid/train"
+    )
+    assert "does not pair with the runs' training set" in transfer_error("--tasks", "reef_auv/test")
+    assert "nothing to compare" in transfer_error("--tasks", "reef_auv/train")
+    stronger = task_set("reef_auv/dynamic").to_dict()
+    stronger["options"]["current_variation"]["sigma"] = 0.5
+    path = tmp_path / "dynamic.yaml"
+    path.write_text(yaml.safe_dump(stronger))
+    assert "holds another version of reef_auv/dynamic" in transfer_error("--tasks", str(path))
+    assert "--episodes must be >= 1" in transfer_error("--tasks", str(path), "--episodes", "0")
+
+
+def test_paired_difference_bootstraps_the_pairs():
+    rng = np.random.default_rng(0)
+    y = rng.normal(0.0, 100.0, (5, 20))
+    e = paired_difference(y + 10.0, y, reps=200)  # every paired resample differs by 10
+    assert (e.value, e.lower, e.upper) == pytest.approx((10.0, 10.0, 10.0))
+    loose = iqm_differences({"d": (y + 10.0, y)}, reps=200)["d"]  # independent: wide
+    assert loose.upper - loose.lower > 20.0

@@ -5,7 +5,10 @@
 into ``--out`` (default ``experiments/<NAME>-<preset>``); re-running it skips finished runs and
 resumes or restarts unfinished ones. ``reef-experiment report ...`` is
 :func:`reef_sb3.experiments.report.main`; ``reef-experiment generalise DIR ...`` (an AUV
-experiment's policies on a grid of currents) is :func:`reef_sb3.experiments.generalise.main`.
+experiment's policies on a grid of currents) is :func:`reef_sb3.experiments.generalise.main`;
+``reef-experiment transfer DIR --tasks SET ...`` (an AUV experiment's policies on their training
+set and on a set paired with it, e.g. ``reef_auv/dynamic``) is
+:func:`reef_sb3.experiments.transfer.main`.
 
 Exit status: 0 all runs done, 1 some runs failed, 2 bad input, 130/143 stopped by SIGINT/SIGTERM
 (re-run the command to continue).
@@ -31,7 +34,8 @@ def _seeds(values: list[str]) -> int | list[int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (subcommands ``run``, ``report`` and ``generalise``)."""
+    """The argument parser (subcommands ``run``, ``report``, ``generalise`` and
+    ``transfer``)."""
     parser = argparse.ArgumentParser(
         prog="reef-experiment",
         description=__doc__,
@@ -72,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "generalise",
         help="evaluate an AUV experiment's policies on a grid of currents",
+        add_help=False,
+    )
+    sub.add_parser(
+        "transfer",
+        help="evaluate an AUV experiment's policies on their training set and a paired set "
+        "(e.g. reef_auv/dynamic: time-varying currents)",
         add_help=False,
     )
     return parser
@@ -124,6 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         from reef_sb3.experiments.generalise import main as generalise_main
 
         return generalise_main(argv[1:])
+    if argv and argv[0] == "transfer":
+        from reef_sb3.experiments.transfer import main as transfer_main
+
+        return transfer_main(argv[1:])
     args = build_parser().parse_args(argv)
     return run_command(args)
 

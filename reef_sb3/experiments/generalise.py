@@ -96,9 +96,14 @@ __all__ = [
     "evaluate_job",
     "evaluate_runs",
     "find_runs",
+    "grid_job",
+    "iqm_difference",
+    "iqm_differences",
     "main",
     "open_run",
+    "seed_list",
     "training_contexts",
+    "training_set",
     "write_report",
 ]
 
@@ -321,19 +326,24 @@ def open_run(run: RunRef) -> tuple[str, str, Any]:
     return algo, model_path, settings
 
 
-def training_contexts(runs: Sequence[RunRef]) -> np.ndarray:
-    """(n, 7) contexts of the runs' training task sets (their ``env_kwargs["tasks"]``).
+def training_set(run: RunRef) -> TaskSet:
+    """The run's training task set (its ``env_kwargs["tasks"]``, :func:`open_run`).
 
     :raises GeneraliseError: a training set that cannot be read or is not a finite set.
     """
-    contexts = []
-    for run in runs:
-        tasks = open_run(run)[2].tasks
-        try:
-            contexts.append(as_task_set(tasks, what=f"{run.stem}'s training tasks").contexts)
-        except (TypeError, ValueError) as exc:
-            raise GeneraliseError(f"{exc}; generalise marks the training currents") from None
-    return np.unique(np.concatenate(contexts), axis=0)
+    tasks = open_run(run)[2].tasks
+    try:
+        return as_task_set(tasks, what=f"{run.stem}'s training tasks")
+    except (TypeError, ValueError) as exc:
+        raise GeneraliseError(f"{exc}; the training tasks must be a finite task set") from None
+
+
+def training_contexts(runs: Sequence[RunRef]) -> np.ndarray:
+    """(n, 7) distinct contexts of the runs' training task sets (:func:`training_set`).
+
+    :raises GeneraliseError: a training set that cannot be read or is not a finite set.
+    """
+    return np.unique(np.concatenate([training_set(run).contexts for run in runs]), axis=0)
 
 
 def is_training(contexts: np.ndarray, train: np.ndarray) -> np.ndarray:
@@ -345,38 +355,56 @@ def is_training(contexts: np.ndarray, train: np.ndarray) -> np.ndarray:
 # -- evaluation -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class EvalJob:
-    """One run to evaluate on the grid (everything a worker process needs).
+    """One run to evaluate on some tasks (everything a worker process needs).
 
     :param run: the run.
-    :param grid: the grid.
+    :param task_sets: one or two task sets, played as the evaluator's train and test tasks:
+        its task order is the first set's then the second's, and tasks of the two sets that
+        share a name share their episodes' seeds (:mod:`reef_sb3.evaluation.seeding`).
+    :param splits: the split label of each task in that order, written to the results file.
     :param episodes: episodes per task.
-    :param train: (k, 7) training contexts, for the file's split labels.
     :param path: the results file to write.
     """
 
     run: RunRef
-    grid: CurrentGrid
+    task_sets: tuple[TaskSet, ...] = field(repr=False)
+    splits: tuple[str, ...] = field(repr=False)
     episodes: int
-    train: np.ndarray = field(repr=False)
     path: Path
 
+    @property
+    def task_names(self) -> list[str]:
+        """The tasks' names, in the results file's order."""
+        return [name for tasks in self.task_sets for name in tasks.names]
 
-def _evaluator(tasks: TaskSet, episodes: int, settings: Any) -> Any:
-    """The batched evaluator of ``tasks`` on envs built like the run's (``settings``: its
-    ``RunEnv``); the wrapper class is read back from the run's wrapper callable."""
+
+def grid_job(
+    run: RunRef, grid: CurrentGrid, train: np.ndarray, episodes: int, path: Path
+) -> EvalJob:
+    """The job of ``run`` on ``grid``: split ``train`` for the tasks whose context is one of
+    ``train`` ((k, 7) training contexts), else ``test``."""
+    tasks = grid.task_set()
+    splits = np.where(is_training(tasks.contexts, train), "train", "test")
+    return EvalJob(run, (tasks,), tuple(splits.tolist()), episodes, path)
+
+
+def _evaluator(task_sets: tuple[TaskSet, ...], episodes: int, settings: Any) -> Any:
+    """The batched evaluator of ``task_sets`` (train tasks, and test tasks if two) on envs
+    built like the run's (``settings``: its ``RunEnv``); the wrapper class is read back from
+    the run's wrapper callable."""
     from reef_sb3.evaluation import MultiTaskEvaluator
     from reef_sb3.evaluation.multitask import wrapper_of
 
     wrapper, wrapper_kwargs = wrapper_of(ENV_ID, settings.env_kwargs, settings.wrapper)
     return MultiTaskEvaluator(
-        ENV_ID, tasks, n_eval_episodes=episodes, env_kwargs=settings.env_kwargs,
+        ENV_ID, *task_sets, n_eval_episodes=episodes, env_kwargs=settings.env_kwargs,
         wrapper=wrapper, wrapper_kwargs=wrapper_kwargs, seed=EVAL_SEED,
     )  # fmt: skip
 
 
 def evaluate_job(job: EvalJob) -> float:
-    """Play ``job``'s run on every grid task and write its results file; return the wall
-    time [s].
+    """Play ``job``'s run on every task of the job and write its results file; return the
+    wall time [s].
 
     :raises GeneraliseError: the run cannot be found or loaded (:func:`open_run`).
     """
@@ -391,17 +419,15 @@ def evaluate_job(job: EvalJob) -> float:
         model = load_model(algo, model_path, device="cpu")
     except EnjoyError as exc:
         raise GeneraliseError(f"{job.run.method} seed {job.run.seed}: {exc}") from None
-    tasks = job.grid.task_set()
-    evaluator = _evaluator(tasks, job.episodes, settings)
+    evaluator = _evaluator(job.task_sets, job.episodes, settings)
     try:
         returns, successes, lengths = evaluator.play(model)
     finally:
         evaluator.close()
-    labels = np.where(is_training(tasks.contexts, job.train), "train", "test")
     writer = ResultsWriter(
-        job.path, task_names=tasks.names, task_sets=labels.tolist(), contexts=tasks.contexts,
-        n_episodes=job.episodes, seed=job.run.seed, method=job.run.method, env_id=ENV_ID,
-        eval_seed=EVAL_SEED,
+        job.path, task_names=evaluator.task_names, task_sets=job.splits,
+        contexts=evaluator.contexts, n_episodes=job.episodes, seed=job.run.seed,
+        method=job.run.method, env_id=ENV_ID, eval_seed=EVAL_SEED,
     )  # fmt: skip
     steps = getattr(model, "steps_per_policy", getattr(model, "num_timesteps", 0))
     writer.append(int(steps), returns, successes, lengths)
@@ -409,18 +435,20 @@ def evaluate_job(job: EvalJob) -> float:
 
 
 def check_existing(job: EvalJob) -> None:
-    """Check that ``job.path`` holds this grid's evaluation of this run.
+    """Check that ``job.path`` holds this job's evaluation of this run.
 
-    :raises GeneraliseError: it was written for other tasks, episodes or another run.
+    :raises GeneraliseError: it was written for other tasks, splits, episodes or another run.
     """
     old = load_results(job.path)
-    expected = (list(job.grid.task_set().names), job.episodes, job.run.method, job.run.seed)
-    found = (old.task_names.tolist(), old.n_episodes, old.method, old.seed)
+    expected = (job.task_names, list(job.splits), job.episodes, job.run.method, job.run.seed)
+    found = (
+        old.task_names.tolist(), old.task_sets.tolist(), old.n_episodes, old.method, old.seed
+    )  # fmt: skip
     if found != expected or old.eval_seed != EVAL_SEED:
         raise GeneraliseError(
             f"{job.path} holds another evaluation ({old.method} seed {old.seed}, "
-            f"{old.n_tasks} tasks x {old.n_episodes} episodes; this grid: "
-            f"{len(expected[0])} x {job.episodes}); pass another --out or delete it"
+            f"{old.n_tasks} tasks x {old.n_episodes} episodes; this one: "
+            f"{len(job.splits)} x {job.episodes}); pass another --out or delete it"
         )
 
 
@@ -439,9 +467,9 @@ def evaluate_runs(jobs: Sequence[EvalJob], workers: int = 1) -> None:
             todo.append(job)
 
     def report(job: EvalJob, seconds: float) -> None:
-        n_tasks = len(job.grid.cells) * len(ORGANISM_TYPES)
         print(
-            f"{job.run.stem}: {n_tasks} tasks x {job.episodes} episodes in {seconds:.0f} s "
+            f"{job.run.stem}: {len(job.splits)} tasks x {job.episodes} episodes in "
+            f"{seconds:.0f} s "
             f"-> {job.path}",
             flush=True,
         )
@@ -501,7 +529,8 @@ class Analysis:
         return CDDQN in self.returns and MOE in self.returns
 
 
-def _iqm_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def iqm_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(1,) IQM(x) − IQM(y) of two ``(runs x tasks)`` matrices (rliable ``aggregate_iqm``)."""
     from rliable import metrics
 
     return np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)])
@@ -512,7 +541,7 @@ def iqm_differences(
 ) -> dict[str, Estimate]:
     """IQM(x) − IQM(y) with a 95 % CI (rliable's stratified bootstrap of both ``(runs x tasks)``
     matrices, independently) for each ``key: (x, y)``."""
-    points, intervals = interval_estimates(dict(pairs), _iqm_difference, reps, seed)
+    points, intervals = interval_estimates(dict(pairs), iqm_difference, reps, seed)
     return {
         k: Estimate(float(points[k][0]), float(intervals[k][0, 0]), float(intervals[k][1, 0]))
         for k in pairs
@@ -582,15 +611,19 @@ def load_scores(
 
 
 def analyse(
-    jobs: Sequence[EvalJob], train: np.ndarray, reps: int = 5000, cell_reps: int = 1000
+    jobs: Sequence[EvalJob],
+    grid: CurrentGrid,
+    train: np.ndarray,
+    reps: int = 5000,
+    cell_reps: int = 1000,
 ) -> Analysis:
     """The estimates of the jobs' results files.
 
+    :param grid: the jobs' grid.
     :param train: (k, 7) training contexts.
     :param reps: bootstrap repetitions of the regions' estimates.
     :param cell_reps: bootstrap repetitions of each cell's estimates.
     """
-    grid = jobs[0].grid
     paths: dict[str, list[Path]] = {}
     seeds: dict[str, list[int]] = {}
     for job in jobs:
@@ -749,15 +782,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _seed_list(values: list[str] | None) -> list[int] | None:
+def seed_list(values: list[str] | None) -> list[int] | None:
+    """``--seeds`` as a list (:func:`reef_sb3.experiments.cli._seeds`: ``N`` is seeds
+    ``0..N-1``), or None (every finished run)."""
     if values is None:
         return None
     seeds = _seeds(values)
     return list(range(seeds)) if isinstance(seeds, int) else seeds
 
 
-def plan_jobs(args: argparse.Namespace) -> tuple[list[EvalJob], np.ndarray, Path]:
-    """The jobs, training contexts and output folder of the parsed arguments.
+def plan_jobs(
+    args: argparse.Namespace,
+) -> tuple[list[EvalJob], CurrentGrid, np.ndarray, Path]:
+    """The jobs, grid, training contexts and output folder of the parsed arguments.
 
     :raises GeneraliseError: any bad input (see the module docstring).
     """
@@ -772,11 +809,11 @@ def plan_jobs(args: argparse.Namespace) -> tuple[list[EvalJob], np.ndarray, Path
         preset.directions_step if args.directions_step is None else args.directions_step,
     )
     check_experiment(args.dir)
-    runs = find_runs(args.dir, args.methods, _seed_list(args.seeds))
+    runs = find_runs(args.dir, args.methods, seed_list(args.seeds))
     train = training_contexts(runs)
     out = args.dir / f"generalise-{args.preset}" if args.out is None else args.out
-    jobs = [EvalJob(r, grid, episodes, train, out / f"{r.stem}.npz") for r in runs]
-    return jobs, train, out
+    jobs = [grid_job(r, grid, train, episodes, out / f"{r.stem}.npz") for r in runs]
+    return jobs, grid, train, out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -788,12 +825,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     started = time.time()
     try:
-        jobs, train, out = plan_jobs(args)
+        jobs, grid, train, out = plan_jobs(args)
         out.mkdir(parents=True, exist_ok=True)
-        cells = len(jobs[0].grid.cells)
+        cells = len(grid.cells)
         print(f"{len(jobs)} run(s) x {cells} cells x {len(ORGANISM_TYPES)} types -> {out}")
         evaluate_runs(jobs, args.workers)
-        analysis = analyse(jobs, train, args.reps, args.cell_reps)
+        analysis = analyse(jobs, grid, train, args.reps, args.cell_reps)
     except GeneraliseError as exc:
         print(f"reef-experiment generalise: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
