@@ -271,16 +271,20 @@ def test_memory_table_reads_the_recorded_models(tmp_path: Path) -> None:
     assert rows["cddqn"].model_path == run_dirs["cddqn", 1] / f"{env}.zip"
     assert rows["cddqn"].parameters == n_cddqn
     assert rows["cddqn"].disk_bytes == rows["cddqn"].model_path.stat().st_size
-    assert rows["cddqn"].note == "no run record (runs/cddqn/seed_<s>/done.json) for seed(s) 0"
+    # the runs without a record are unfinished: left out of the report, and said so
+    unfinished = "left out, unfinished (no done.json yet): runs/cddqn/seed_0, runs/moe/seed_2"
+    assert any(note.startswith(unfinished) for note in data.notes), data.notes
+    assert [r.seed for r in data.runs["cddqn"]] == [1, 2]
+    assert [r.seed for r in data.runs["moe"]] == [0, 1]
+    assert "no run record" not in rows["cddqn"].note
     assert rows["moe"].model_path == moe_path
     assert rows["moe"].parameters == 4 * n_cddqn
     assert rows["moe"].disk_bytes == MixtureOfExperts.disk_size_bytes(moe_path)
-    assert rows["moe"].note.startswith("no run record (runs/moe/seed_<s>/done.json) for seed(s) 2")
     assert f"seed 0: recorded model {exp}/runs/moe/seed_0/moe/{env}_2/{env}.zip" in rows["moe"].note
 
     summary = report.write_report(exp, reps=50, seed=SEED).read_text()
     assert f"| moe | {4 * n_cddqn:,} (4.00x cDDQN) |" in summary
-    assert "- cddqn: no run record (runs/cddqn/seed_<s>/done.json) for seed(s) 0" in summary
+    assert unfinished in summary
     block = summary.split("### Memory:")[1].split("###")[0]
     assert "ratio 4.00" in block and "**agrees**" in block
 
@@ -408,4 +412,4 @@ def test_each_submodule_is_importable(module: str) -> None:
         if callable(obj):  # defined here, not re-exported from a sibling
             assert obj.__module__ == mod.__name__, name
     former = ["CDDQN", "MOE", "Estimate", "final_iqm", "interval_estimates", "iqm_curves", "main"]
-    assert all(hasattr(report, name) for name in [*report.__all__, *former, "_save"])
+    assert all(hasattr(report, name) for name in [*report.__all__, *former])

@@ -168,9 +168,29 @@ def _method_runs(
     return items
 
 
+def _finished(directory: Path, paths: list[Path]) -> tuple[list[Path], list[str]]:
+    """``paths`` without those of unfinished runs, and those runs' folders: in a
+    ``reef-experiment run`` folder (``runs/<method>/seed_<s>/``), a run is finished once its
+    ``done.json`` is written; a partial run's curve would cut every run of its method short.
+    Files outside that layout are all kept."""
+    kept, unfinished = [], []
+    for path in paths:
+        parts = path.relative_to(directory).parts
+        if len(parts) > 3 and parts[0] == "runs" and parts[2].startswith("seed_"):
+            run = directory.joinpath(*parts[:3])
+            if not (run / "done.json").is_file():
+                unfinished.append(str(run.relative_to(directory)))
+                continue
+        kept.append(path)
+    if not kept:
+        raise ReportError(f"no finished run under {directory} (unfinished: {unfinished})")
+    return kept, unfinished
+
+
 def load_experiment(directory: str | Path) -> ExperimentData:
     """Load and validate every results file of an experiment folder.
 
+    Unfinished runs of a ``reef-experiment run`` folder are left out (noted in ``notes``).
     Runs of a method are truncated to their common number of evaluations (noted in
     ``notes``); their evaluation steps must then agree.
 
@@ -179,7 +199,13 @@ def load_experiment(directory: str | Path) -> ExperimentData:
         lists differ from each other.
     """
     directory = Path(directory)
-    paths = discover_results(directory)
+    notes: list[str] = []
+    paths, unfinished = _finished(directory, discover_results(directory))
+    if unfinished:
+        notes.append(
+            f"left out, unfinished (no done.json yet): {', '.join(unfinished)}; re-run "
+            "`reef-experiment run` to finish them."
+        )
     loaded = [(p, _load(p)) for p in paths]
     env_ids = sorted({r.env_id for _, r in loaded})
     if len(env_ids) != 1:
@@ -191,7 +217,6 @@ def load_experiment(directory: str | Path) -> ExperimentData:
     grouped: dict[str, list[tuple[Path, RunResults]]] = {}
     for p, r in loaded:
         grouped.setdefault(r.method, []).append((p, r))
-    notes: list[str] = []
     runs: dict[str, list[RunResults]] = {}
     run_paths: dict[str, list[Path]] = {}
     for method in _method_order(list(grouped)):
