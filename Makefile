@@ -35,8 +35,8 @@ figures: install
 	cp $(EXPERIMENT)/report/*.png $(EXPERIMENT)/report/summary.md docs/figures/
 
 # The Optuna study behind zoo_configs/ddqn.yml's ReefAUV-v0 entry (zoo_configs/tuned/): the
-# train-task IQM at 250k steps, 12 trials in all; run it in several processes at once (they
-# share the study) with `make tune-auv & make tune-auv`.
+# train-task IQM at 250k steps, 12 trials in all; more processes share the study: start
+# `make tune-auv`, then others once it has printed its "Study ..." line (docs/tuning.md).
 TUNE := $(OUT)/tuning
 tune-auv: install
 	$(PY) -m reef_sb3.train --algo ddqn --env ReefAUV-v0 -conf zoo_configs/ddqn.yml -optimize \

@@ -320,7 +320,7 @@ def write_run_config(tmp_path, callback: dict[str, Any]) -> str:
 
 
 def test_reef_train_evaluates_with_the_training_wrapper_and_env_kwargs(tmp_path):
-    from reef_sb3.zoo.experiment import ReefExperimentManager
+    from reef_sb3.zoo.manager import ReefExperimentManager
 
     callback_kwargs = {"env_id": "ReefGrid-Fixed-v0", "train_tasks": TRAIN, "test_tasks": TEST}
     config = write_run_config(tmp_path, {**callback_kwargs, "n_eval_episodes": 2})

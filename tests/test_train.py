@@ -261,7 +261,7 @@ def test_resume_rebuilds_every_flag_of_the_original_run():
 def test_checkpoints_are_complete_or_skipped_and_old_buffers_go(tmp_path, capsys):
     import gymnasium as gym
 
-    from reef_sb3.zoo.experiment import ReplayCheckpointCallback, latest_checkpoint
+    from reef_sb3.zoo.manager import ReplayCheckpointCallback, latest_checkpoint
 
     model = DDQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=50, buffer_size=1000)
     callback = ReplayCheckpointCallback(100, str(tmp_path))

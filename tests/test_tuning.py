@@ -8,47 +8,29 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import optuna
+import pandas as pd
 import pytest
 import yaml
 from optuna.trial import TrialState
 
-from reef_sb3.zoo.tuning import best_config, merge_policy_kwargs, top_trials_markdown
+from reef_sb3.zoo.tuning import (
+    FINISHED,
+    HEARTBEAT_ENV,
+    best_config,
+    merge_policy_kwargs,
+    top_trials_markdown,
+)
 
 ENV = "ReefGrid-Fixed-v0"
-
-# Until experiment.py has the integration change, the subprocesses run reef-train with the
-# change applied to a private copy of experiment.py (the exact lines the report names).
-LAUNCHER = '''
-import sys
-from pathlib import Path
-
-import reef_sb3.zoo.experiment as experiment
-from reef_sb3.zoo.tuning import TuningMixin
-
-if not issubclass(experiment.ReefExperimentManager, TuningMixin):
-    source = Path(experiment.__file__).read_text()
-    changes = [
-        ("from reef_sb3.zoo.algos import ALGOS\\n",
-         "from reef_sb3.zoo.algos import ALGOS\\nfrom reef_sb3.zoo.tuning import TuningMixin\\n"),
-        ("class ReefExperimentManager(ExperimentManager):",
-         "class ReefExperimentManager(TuningMixin, ExperimentManager):"),
-        ('        if self.algo != "moe":\\n            return super().setup_experiment()',
-         '        if self.algo != "moe" or self.optimize_hyperparameters:\\n'
-         '            return super().setup_experiment()'),
-    ]
-    for old, new in changes:
-        assert source.count(old) == 1, old
-        source = source.replace(old, new)
-    exec(compile(source, experiment.__file__, "exec"), experiment.__dict__)
-
-from reef_sb3.zoo.train import main
-
-sys.exit(main())
-'''
+TRIAL_STEPS = 1500
+"""Steps of a trial in the tests with several processes or threads (a few seconds)."""
 
 
 def write_config(tmp_path: Path, algo: str, n_timesteps: int = 300) -> Path:
@@ -79,12 +61,6 @@ def write_config(tmp_path: Path, algo: str, n_timesteps: int = 300) -> Path:
     return path
 
 
-def command(tmp_path: Path, *args: str) -> list[str]:
-    launcher = tmp_path / "launch_reef_train.py"
-    launcher.write_text(LAUNCHER)
-    return [sys.executable, str(launcher), *args]
-
-
 def tune_args(config: Path, algo: str = "ddqn", *extra: str) -> list[str]:
     return [
         "--algo", algo, "--env", ENV, "-conf", str(config), "-optimize",
@@ -92,26 +68,29 @@ def tune_args(config: Path, algo: str = "ddqn", *extra: str) -> list[str]:
     ]  # fmt: skip
 
 
-def run(tmp_path: Path, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        command(tmp_path, *args),
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, **(env or {})},
-    )
+def tune(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, *args: str) -> int:
+    """``reef-train ARGS`` in this process, in ``tmp_path``; the exit status."""
+    from reef_sb3.zoo.train import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", list(sys.argv))  # main sets it for rl_zoo3's parser
+    try:
+        return main(list(args))
+    except SystemExit as exit_:  # argparse's errors
+        return int(exit_.code or 0)
 
 
-def start(tmp_path: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
-        command(tmp_path, *args),
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, **(env or {})},
-    )
+def start(tmp_path: Path, name: str, *args: str) -> subprocess.Popen:
+    """``python -m reef_sb3.train ARGS`` in ``tmp_path``, heartbeats every second; its output
+    in ``tmp_path/<name>.log``."""
+    with open(tmp_path / f"{name}.log", "w") as log:
+        return subprocess.Popen(
+            [sys.executable, "-m", "reef_sb3.train", *args],
+            cwd=tmp_path,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, HEARTBEAT_ENV: "1"},
+        )
 
 
 def load(tmp_path: Path, algo: str = "ddqn") -> optuna.Study:
@@ -120,17 +99,43 @@ def load(tmp_path: Path, algo: str = "ddqn") -> optuna.Study:
 
 
 def finished(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
-    return [t for t in study.trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    return study.get_trials(states=FINISHED)
+
+
+def wait_for(
+    condition: Callable[[], Any], what: str, processes: tuple[subprocess.Popen, ...] = ()
+) -> Any:
+    """Poll ``condition`` (errors count as false, e.g. a database not yet made) for up to
+    two minutes, while ``processes`` run, until it returns something true; that value."""
+    deadline = time.time() + 120
+    while time.time() < deadline and all(p.poll() is None for p in processes):
+        try:
+            value = condition()
+        except Exception:
+            value = None
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"no {what}: {[p.poll() for p in processes]} (exit statuses)")
+
+
+def running(study: optuna.Study) -> dict[int, optuna.trial.FrozenTrial]:
+    """The running trials by the pid of the process that runs them (user attr ``worker``)."""
+    trials = study.get_trials(states=(TrialState.RUNNING,))
+    return {
+        int(t.user_attrs["worker"].rsplit(":", 1)[1]): t for t in trials if "worker" in t.user_attrs
+    }
 
 
 @pytest.mark.parametrize(("algo", "steps"), [("ddqn", 300), ("moe", 120)])
 def test_a_study_stores_train_and_test_iqm_and_writes_a_trainable_best_config(
-    tmp_path, algo, steps
+    tmp_path, monkeypatch, capsys, algo, steps
 ):
     config = write_config(tmp_path, algo, n_timesteps=steps)
     n_trials = 3 if algo == "ddqn" else 2
-    done = run(tmp_path, *tune_args(config, algo, "--n-trials", str(n_trials), "--seed", "1"))
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    args = tune_args(config, algo, "--n-trials", str(n_trials), "--seed", "1")
+    assert tune(tmp_path, monkeypatch, *args) == 0, capsys.readouterr().err[-3000:]
+    out = capsys.readouterr().out
     study = load(tmp_path, algo)
     assert study.user_attrs["algo"] == algo and study.user_attrs["env"] == ENV
     assert len(study.trials) == n_trials
@@ -150,65 +155,117 @@ def test_a_study_stores_train_and_test_iqm_and_writes_a_trainable_best_config(
     report = tmp_path / "logs" / algo / f"{algo}_{ENV}"
     table = (report / "top_trials.md").read_text()
     assert "test IQM" in table and table.count("\n") == n_trials + 4
-    assert "Plots" in done.stdout  # written, or skipped with a message
+    assert "Plots" in out  # written, or skipped with a message
+    rows = pd.read_csv(report / "trials.csv")  # Optuna's trials_dataframe
+    assert list(rows["number"]) == list(range(n_trials)) and set(rows["state"]) == {"COMPLETE"}
+    assert rows["user_attrs_test_iqm"].notna().all()
     best = yaml.safe_load((report / "best.yml").read_text())[ENV]
     params = study.best_trial.params
     assert best["learning_rate"] == pytest.approx(params["learning_rate"])
     assert best["policy_kwargs"] == f"dict(net_arch=[{params['net_width']}, {params['net_width']}])"
     assert best["n_timesteps"] == steps and best["callback"]  # the config's other keys
     # (a small buffer: the sampled one may be 1e6, slow to allocate and checkpoint)
-    trained = run(
-        tmp_path, "--algo", algo, "--env", ENV, "-conf", str(report / "best.yml"),
+    trained = tune(
+        tmp_path, monkeypatch, "--algo", algo, "--env", ENV, "-conf", str(report / "best.yml"),
         "-params", "buffer_size:1000",
     )  # fmt: skip
-    assert trained.returncode == 0, trained.stderr[-3000:]
+    assert trained == 0, capsys.readouterr().err[-3000:]
     assert (tmp_path / "logs" / algo / f"{ENV}_2" / f"{ENV}.zip").is_file()
 
 
-def test_a_killed_study_continues_to_the_total_when_rerun(tmp_path):
-    config = write_config(tmp_path, "ddqn", n_timesteps=1500)
-    args = tune_args(config, "ddqn", "--max-total-trials", "3")
-    fast = {"REEF_OPTUNA_HEARTBEAT": "0.5"}
-    process = start(tmp_path, *args, env=fast)
-    deadline = time.time() + 120
-    before: list[int] = []
-    try:
-        while time.time() < deadline and process.poll() is None:
-            time.sleep(0.5)
-            try:
-                study = load(tmp_path)
-            except Exception:
-                continue
-            states = [t.state for t in study.trials]
-            if TrialState.COMPLETE in states and states[-1] == TrialState.RUNNING:
-                before = [t.number for t in study.trials if t.state == TrialState.COMPLETE]
-                break
+def test_two_processes_share_a_study_and_the_killed_ones_trial_is_retried(
+    tmp_path, monkeypatch, capsys
+):
+    config = write_config(tmp_path, "ddqn", n_timesteps=TRIAL_STEPS)
+    # The study and its config trial first: with SQLite two processes may both take a queued
+    # trial (Optuna's FAQ: no SELECT ... FOR UPDATE), so none is queued when they start.
+    assert tune(tmp_path, monkeypatch, *tune_args(config, "ddqn", "--n-trials", "1")) == 0
+    total = 5
+    args = [*tune_args(config, "ddqn", "--max-total-trials", str(total)), "--no-optim-plots"]
+    # one --seed: a process that opens a study with trials reseeds its sampler
+    processes = (start(tmp_path, "first", *args, "--seed", "1"),
+                 start(tmp_path, "second", *args, "--seed", "1"))  # fmt: skip
+    first, second = processes
+    study = load(tmp_path)
+    try:  # the first's trial evaluated once (its heartbeat recorded long since), not twice
+        both = wait_for(
+            lambda: (
+                (r := running(study)).keys() >= {first.pid, second.pid}
+                and r[first.pid].intermediate_values
+                and r
+            ),
+            "half-done trial in the first process and a trial in the second",
+            processes,
+        )
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        killed = study.trials[both[first.pid].number]
+        assert killed.state == TrialState.RUNNING
+        done_before = len(finished(study))
+        # Hold the second past the grace period (3 heartbeats), so that whatever the speed of
+        # the machine the next trial it starts finds the killed trial stale.
+        second.send_signal(signal.SIGSTOP)
+        time.sleep(5)
+        second.send_signal(signal.SIGCONT)
+        second.wait(timeout=240)
     finally:
-        process.send_signal(signal.SIGKILL)
-        process.wait()
-    assert before, "no trial completed before the deadline"
-    done = run(tmp_path, *args, env=fast)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    print(done.stdout[-1500:])
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+    output = (tmp_path / "second.log").read_text()
+    assert second.returncode == 0, output[-3000:]
+    assert done_before <= total - 2, f"{done_before} trials finished at the kill: too many"
     study = load(tmp_path)
-    assert {t.number for t in study.trials if t.state == TrialState.COMPLETE} >= set(before)
-    assert len(finished(study)) == 3
-    killed = [t for t in study.trials if t.state == TrialState.FAIL]
-    assert len(killed) == 1 and "heartbeat" in killed[0].user_attrs["fail_reason"]
-    assert not [t for t in study.trials if t.state == TrialState.RUNNING]
+    trials = study.trials
+    summary = f"{done_before} finished at the kill; {[(t.number, t.state.name) for t in trials]}"
+    assert trials[killed.number].state == TrialState.FAIL, summary  # by its heartbeat
+    retries = [t for t in trials if t.system_attrs.get("failed_trial") == killed.number]
+    assert len(retries) == 1, summary
+    retry = retries[0]
+    assert retry.system_attrs["retry_history"] == [killed.number]
+    assert retry.state in FINISHED and retry.params == killed.params
+    assert retry.user_attrs["worker"].endswith(f":{second.pid}")
+    # the killed trial is not counted; the study may overshoot by (2 processes x 1 job - 1)
+    assert total <= len(finished(study)) <= total + 1
+    assert [t.number for t in trials if t.state == TrialState.FAIL] == [killed.number]
+    assert not study.get_trials(states=(TrialState.RUNNING, TrialState.WAITING))
+    others = [t for t in trials if t is not retry]
+    sampled = [tuple(sorted(t.params.items())) for t in others]
+    assert len(set(sampled)) == len(sampled)  # no trial run twice but the retry
+    assert [t.user_attrs.get("source") for t in others].count("config") == 1
+    capsys.readouterr()
+    assert tune(tmp_path, monkeypatch, *args) == 0  # a finished study: no trial runs
+    assert f"--max-total-trials {total}" in capsys.readouterr().out
+    assert len(load(tmp_path).trials) == len(trials)
 
 
-def test_two_processes_sharing_a_storage_finish_one_study(tmp_path):
-    config = write_config(tmp_path, "ddqn", n_timesteps=200)
-    args = tune_args(config, "ddqn", "--max-total-trials", "4")
-    processes = [start(tmp_path, *args, "--seed", str(seed)) for seed in (1, 2)]
-    outputs = [p.communicate(timeout=300)[0] for p in processes]
-    for process, output in zip(processes, outputs, strict=True):
-        assert process.returncode == 0, output[-3000:]
+def test_a_signal_stops_the_study_and_queues_its_running_trials_again(tmp_path, monkeypatch):
+    config = write_config(tmp_path, "ddqn", n_timesteps=TRIAL_STEPS)
+    # the config trial first, so that the two threads take no queued trial (SQLite, see above)
+    assert tune(tmp_path, monkeypatch, *tune_args(config, "ddqn", "--n-trials", "1")) == 0
+    sent: list[int] = []
+
+    def fresh_running() -> list[int]:  # running trials not evaluated yet: far from their end
+        trials = load(tmp_path).get_trials(states=(TrialState.RUNNING,))
+        return sorted(t.number for t in trials if not t.intermediate_values)
+
+    def send_sigterm_when_two_trials_run() -> None:
+        two = wait_for(lambda: len(n := fresh_running()) == 2 and n, "two fresh running trials")
+        sent.extend(two)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    thread = threading.Thread(target=send_sigterm_when_two_trials_run, daemon=True)
+    thread.start()
+    args = tune_args(config, "ddqn", "--n-trials", "6", "--n-jobs", "2")
+    assert tune(tmp_path, monkeypatch, *args) == 0
+    thread.join()
     study = load(tmp_path)
-    numbers = [t.number for t in study.trials]
-    assert sorted(numbers) == list(range(4))
-    assert len(finished(study)) == 4
+    interrupted = [t.number for t in study.get_trials(states=(TrialState.FAIL,))]
+    assert sent and interrupted == sent
+    queued = study.get_trials(states=(TrialState.WAITING,))
+    assert sorted(t.system_attrs["failed_trial"] for t in queued) == interrupted
+    assert (tmp_path / "logs" / "ddqn" / f"ddqn_{ENV}" / "trials.csv").is_file()
 
 
 @pytest.mark.parametrize(
@@ -219,6 +276,7 @@ def test_two_processes_sharing_a_storage_finish_one_study(tmp_path):
         (["--storage", "nosuchdb://x/y"], "cannot open Optuna storage 'nosuchdb://x/y'"),
         (["--storage", "sqlite:////no/such/folder/s.db"], "cannot open Optuna storage"),
         (["--study-name", "taken"], "belongs to --algo moe --env ReefAUV-v0"),
+        ([f"{HEARTBEAT_ENV}=0.5"], f"{HEARTBEAT_ENV} must be a whole number of seconds"),
         pytest.param(
             ["--sampler", "auto"],
             "--sampler auto needs a package that is not installed",
@@ -228,7 +286,7 @@ def test_two_processes_sharing_a_storage_finish_one_study(tmp_path):
         ),
     ],
 )
-def test_bad_input_stops_with_one_message(tmp_path, args, message):
+def test_bad_input_stops_with_one_message(tmp_path, monkeypatch, capsys, args, message):
     config = write_config(tmp_path, "ddqn")
     if "taken" in args:
         url = f"sqlite:///{tmp_path / 'shared.db'}"
@@ -236,16 +294,19 @@ def test_bad_input_stops_with_one_message(tmp_path, args, message):
         study.set_user_attr("algo", "moe")
         study.set_user_attr("env", "ReefAUV-v0")
         args = [*args, "--storage", url]
+    if args[0].startswith(HEARTBEAT_ENV):
+        monkeypatch.setenv(HEARTBEAT_ENV, args.pop().split("=")[1])
     base = tune_args(config, "ddqn", "--n-trials", "1")
     for flag in ("--sampler", "--pruner"):  # the case's value goes last, so it wins
         if flag in args:
             i = base.index(flag)
             del base[i : i + 2]
-    done = run(tmp_path, *base, *args)
-    assert done.returncode == 2, done.stdout[-2000:] + done.stderr[-2000:]
-    assert message in done.stderr
-    errors = [line for line in done.stderr.splitlines() if "error:" in line]
-    assert len(errors) == 1, done.stderr[-2000:]
+    status = tune(tmp_path, monkeypatch, *base, *args)
+    err = capsys.readouterr().err
+    assert status == 2, err[-2000:]
+    assert message in err
+    errors = [line for line in err.splitlines() if "error:" in line]
+    assert len(errors) == 1, err[-2000:]
 
 
 def test_config_params_map_a_config_onto_the_search_space():

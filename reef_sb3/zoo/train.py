@@ -23,7 +23,7 @@ import sys
 from typing import Any, NoReturn
 
 from reef_sb3.safe_yaml import load_run_yaml
-from reef_sb3.zoo.experiment import (
+from reef_sb3.zoo.manager import (
     ConfigError,
     ReefExperimentManager,
     finish_from_checkpoint,

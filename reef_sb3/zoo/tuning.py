@@ -27,6 +27,8 @@ hyperparameters, as rl_zoo3's ``--trial-id`` needs):
 =========================  ==========================================================
 
 Every other key comes from the config (``-conf``) as in a normal run.
+A study's first trial is the config's own hyperparameters (the untuned baseline, user attr
+``source: config``; see :meth:`TuningMixin._enqueue_config`).
 
 **Objective**: the IQM return over the *training* tasks of the multi-task evaluation (the
 task sets of the config's ``MultiTaskEvalCallback``, else ``env_kwargs.tasks`` and the
@@ -41,44 +43,72 @@ optimised, so the test tasks stay unseen while tuning.
 **Storage**: ``--storage`` takes any Optuna RDB URL or a ``.log`` journal file path; default
 ``sqlite:///<log-folder>/<algo>/<env>_optuna.db``. ``--study-name`` default ``<algo>_<env>``.
 Re-running the same command continues the study (``load_if_exists``). The study records
-``algo`` and ``env`` as user attributes; a study of another algo/env is refused.
+``algo`` and ``env`` as user attributes; a study of another algo/env is refused. ``--seed``
+seeds the sampler of a new study; a process that opens a study holding trials reseeds its
+sampler at random (Optuna's ``reseed_rng``), so that processes given one ``--seed`` do not
+sample the same parameters. SQLite serves several processes on one machine, with one flaw: it
+has no ``SELECT ... FOR UPDATE``, so two processes (or ``--n-jobs`` threads) may take the same
+queued trial (the config's, a retry) at once (Optuna's FAQ); it is recorded once, and the
+slower one stops with an error. Processes on several machines need a database server
+(``--storage postgresql://...`` or ``mysql://...``; SQLite's file locks are not reliable on
+network file systems), which has neither problem.
 
-**Trial counting**: without ``--max-total-trials`` each process runs ``--n-trials`` new trials.
-With it, processes sharing the storage stop once the study holds that many *finished*
-(complete or pruned) trials; a process that sees the remaining slots taken by running trials
-waits for them. Trials are started under a file lock next to the storage file (for a server
-URL: a lock in the log folder, so only processes on one machine are serialised), so no slot is
-taken twice. Each running trial writes a heartbeat (system attr ``reef_heartbeat``) every
-``REEF_OPTUNA_HEARTBEAT`` seconds (env var, default 10); a running trial whose heartbeat is
-older than 3 intervals (its process was killed) is marked FAIL (user attr ``fail_reason``) and
-its slot is run again, so a killed study re-run with the same command reaches the total.
+**Several processes** share a study through its storage and nothing else: Optuna's
+``Study.optimize`` runs the trials (``--n-jobs`` threads in a process; a trial's user attr
+``worker`` is the ``host:pid`` that ran it). Without ``--max-total-trials`` each process runs
+``--n-trials`` trials (all its threads together). With it,
+:class:`~optuna.study.MaxTrialsCallback` stops a process once the study holds that many
+*finished* (complete or pruned) trials, and a process that finds them there runs none. The count
+is checked after each trial, not under a lock, so the trials started before it was reached run
+to their end: with ``P`` processes of ``J`` threads running when the ``T``-th trial finishes,
+the study ends with at most ``T + P * J - 1`` finished trials for ``--max-total-trials T``
+(exactly ``T`` with one process and one thread).
+
+**Killed processes**: with an RDB storage every running trial records a heartbeat every
+``REEF_OPTUNA_HEARTBEAT`` seconds (env var, a whole number, default 10). A trial whose
+heartbeat is older than 3 intervals (its process was killed or lost) is marked FAIL when a
+process next starts a trial, and :class:`~optuna.storages.RetryHeartbeatStaleTrialCallback`
+queues its parameters again (system attrs ``failed_trial`` and ``retry_history``, up to
+:data:`MAX_RETRY` times); a queued trial runs before any new sample, so a killed study re-run
+with the same command reaches its total without losing the killed trial. A study that reaches
+``--max-total-trials`` before a retry runs leaves it queued (WAITING). A live process whose
+heartbeat was held up past the grace period finds its trial failed and stops with an error. A
+journal (``.log``) storage has no heartbeat: a killed trial stays RUNNING there, not retried.
+
+**Signals**: SIGINT and SIGTERM stop the study: its running trials stop (those of the other
+``--n-jobs`` threads at their next env step, or the MoE's at its next chunk), are marked FAIL
+and are queued again as above; the report is written and ``reef-train`` exits 0.
 
 **Report** (in ``<log-folder>/<algo>/<study-name>/``): ``best.yml``, the best trial's
 hyperparameters merged over the config's entry, keyed by env id (``reef-train -conf best.yml``
-trains with it); ``top_trials.md`` (also printed); ``trials.csv``; ``param_importances.md``;
-``optimization_history.png`` and ``param_importances.png`` when plotly+kaleido or matplotlib is
-installed (else a message says the plots were skipped).
+trains with it); ``top_trials.md`` (also printed); ``trials.csv`` (Optuna's
+``trials_dataframe``); ``param_importances.md``; ``optimization_history.png`` and
+``param_importances.png`` when plotly+kaleido or matplotlib is installed (else a message says
+the plots were skipped).
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
-import csv
-import fcntl
 import math
 import os
 import re
 import signal
+import socket
 import threading
 import time
-from collections.abc import Iterator
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import optuna
+import sqlalchemy.exc
 import yaml
+from optuna.exceptions import ExperimentalWarning
+from optuna.storages import RetryHeartbeatStaleTrialCallback
+from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import get_callback_list
@@ -86,29 +116,28 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from reef_sb3.evaluation import MultiTaskEvalCallback, MultiTaskEvaluator
 from reef_sb3.evaluation.multitask import wrapper_of
+from reef_sb3.tasks import as_task_set, test_set_for
 from reef_sb3.wrappers import ContextObservation
 from reef_sb3.zoo.algos import ALGOS
 from reef_sb3.zoo.search_space import config_params
 
 HEARTBEAT_ENV = "REEF_OPTUNA_HEARTBEAT"
-"""Env var: seconds between heartbeats of a running trial (stale after 3 of them)."""
-HEARTBEAT_ATTR = "reef_heartbeat"
+"""Env var: whole seconds between the heartbeats of a running trial (stale after 3)."""
+MAX_RETRY = 3
+"""How often the parameters of a killed or interrupted trial are queued again."""
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+"""The trial states that ``--max-total-trials`` counts."""
+OPEN_ATTEMPTS = 3
+"""Tries at opening an RDB storage: processes creating its tables at once may collide."""
 
 
 def _config_error(message: str) -> Exception:
-    from reef_sb3.zoo.experiment import ConfigError  # lazy: experiment.py imports this module
+    from reef_sb3.zoo.manager import ConfigError  # lazy: manager.py imports this module
 
     return ConfigError(message)
 
 
 # -- evaluation during a trial --------------------------------------------------------------
-def _test_set_for(tasks: Any) -> Any:
-    if isinstance(tasks, str) and tasks.endswith("/train"):
-        return tasks[: -len("train")] + "test"
-    return None
-
-
 class _TrialEvaluation:
     """Evaluates at the trial's points, reports the train IQM, stores the test IQM."""
 
@@ -134,39 +163,19 @@ class _TrialEvaluation:
 
 
 class _TrialCallback(BaseCallback):
-    def __init__(self, evaluation: _TrialEvaluation) -> None:
+    """Evaluates at the trial's points; raises ``KeyboardInterrupt`` once ``stop`` is set."""
+
+    def __init__(self, evaluation: _TrialEvaluation, stop: threading.Event) -> None:
         super().__init__()
-        self.evaluation = evaluation
+        self.evaluation, self.stop = evaluation, stop
 
     def _on_step(self) -> bool:
+        if self.stop.is_set():
+            raise KeyboardInterrupt
         e = self.evaluation
         if e.n_done < len(e.points) and self.num_timesteps >= e.points[e.n_done]:
             return e.evaluate(self.model, self.num_timesteps)
         return True
-
-
-class _Heartbeat:
-    def __init__(self, storage: Any, trial_id: int, interval: float) -> None:
-        self.storage, self.trial_id, self.interval = storage, trial_id, interval
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-
-    def beat(self) -> None:
-        self.storage.set_trial_system_attr(self.trial_id, HEARTBEAT_ATTR, time.time())
-
-    def _run(self) -> None:
-        while not self.stop.wait(self.interval):
-            with contextlib.suppress(Exception):
-                self.beat()
-
-    def __enter__(self) -> _Heartbeat:
-        self.beat()
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.stop.set()
-        self.thread.join()
 
 
 def _plain(value: Any) -> Any:
@@ -225,20 +234,6 @@ def top_trials_markdown(study: optuna.Study, n: int = 10) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_trials_csv(study: optuna.Study, path: Path) -> None:
-    """Every trial as a CSV row: number, state, value, user attrs, params (no pandas)."""
-    trials = study.get_trials(deepcopy=False)
-    attrs = sorted({k for t in trials for k in t.user_attrs})
-    params = sorted({k for t in trials for k in t.params})
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["number", "state", "value", *attrs, *(f"params_{k}" for k in params)])
-        for t in trials:
-            row = [t.number, t.state.name, t.value]
-            row += [t.user_attrs.get(k, "") for k in attrs]
-            writer.writerow(row + [t.params.get(k, "") for k in params])
-
-
 # -- the mixin ------------------------------------------------------------------------------
 class TuningMixin:
     """``ExperimentManager`` methods for Optuna studies of ``ddqn`` and ``moe`` (module
@@ -270,61 +265,62 @@ class TuningMixin:
     def tuning_study_name(self) -> str:
         return self.study_name or f"{self.algo}_{self.env_name}"  # type: ignore[attr-defined]
 
-    def _storage_location(self) -> tuple[str, str]:
-        """(storage URL or journal path, lock file path)."""
+    def _open_storage(self) -> optuna.storages.BaseStorage:
+        """The study's storage (module docstring): a journal file, or an RDB storage that
+        records heartbeats and queues stale trials again (:meth:`_rdb_storage`)."""
         folder = Path(self.log_folder, self.algo)  # type: ignore[attr-defined]
         folder.mkdir(parents=True, exist_ok=True)
-        url = self.storage  # type: ignore[attr-defined]
-        if url is None:
-            url = f"sqlite:///{folder / f'{self.env_name}_optuna.db'}"  # type: ignore[attr-defined]
-        lock = str(folder / f".{self.tuning_study_name}.lock")
-        path = None
-        if url.endswith(".log"):
-            Path(url).parent.mkdir(parents=True, exist_ok=True)
-            path = url
-        elif url.startswith("sqlite:///") and url[len("sqlite:///") :] not in ("", ":memory:"):
-            path = url[len("sqlite:///") :]
-        if path is not None and Path(path).parent.is_dir():
-            lock = path + ".reef-lock"
-        return url, lock
-
-    @staticmethod
-    def _open_storage(url: str) -> Any:
+        url = self.storage or f"sqlite:///{folder / f'{self.env_name}_optuna.db'}"  # type: ignore[attr-defined]
+        self._storage_url = url
+        try:
+            heartbeat = int(os.environ.get(HEARTBEAT_ENV, "10"))
+        except ValueError:
+            heartbeat = 0
+        if heartbeat < 1:
+            raise _config_error(f"{HEARTBEAT_ENV} must be a whole number of seconds, at least 1")
         try:
             if url.endswith(".log"):
+                Path(url).parent.mkdir(parents=True, exist_ok=True)
                 return optuna.storages.JournalStorage(
                     optuna.storages.journal.JournalFileBackend(url)
                 )
-            kwargs: dict[str, Any] = {}
-            if url.startswith("sqlite:///"):
-                kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}
-            return optuna.storages.RDBStorage(url, **kwargs)
+            return self._rdb_storage(url, heartbeat)
         except Exception as error:
             message = str(error).strip().splitlines()[0] if str(error).strip() else ""
             raise _config_error(
                 f"cannot open Optuna storage {url!r}: {type(error).__name__}: {message}"
             ) from error
 
+    def _rdb_storage(self, url: str, heartbeat: int) -> optuna.storages.RDBStorage:
+        """``RDBStorage(url)`` with heartbeats every ``heartbeat`` s, stale after 3 of them,
+        then queued again by ``self._retry``; tried :data:`OPEN_ATTEMPTS` times, since
+        processes that create its tables at the same moment collide (a table that exists
+        already, a duplicate row)."""
+        engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite:") else {}
+
+        def storage() -> optuna.storages.RDBStorage:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ExperimentalWarning)
+                return optuna.storages.RDBStorage(
+                    url,
+                    engine_kwargs=engine,
+                    heartbeat_interval=heartbeat,
+                    grace_period=3 * heartbeat,
+                    heartbeat_stale_trial_callback=self._retry,
+                )
+
+        for attempt in range(1, OPEN_ATTEMPTS):
+            try:
+                return storage()
+            except (sqlalchemy.exc.OperationalError, sqlalchemy.exc.IntegrityError):
+                time.sleep(0.5 * attempt)
+        return storage()
+
     def _open_study(self) -> optuna.Study:
-        self._storage_url, self._lock_path = self._storage_location()
-        with self._study_lock():  # one process at a time creates the schema and the study
-            study = self._create_study(self._open_storage(self._storage_url))
-            self._enqueue_config(study)
-        return study
-
-    def _enqueue_config(self, study: optuna.Study) -> None:
-        """Queue the config's own hyperparameters (:func:`config_params`) as a trial, once per
-        study (user attr ``source: config``), so that the study holds the untuned baseline
-        and never ends below it."""
-        if any(t.user_attrs.get("source") == "config" for t in study.trials):
-            return
-        params = config_params(self._hyperparams, int(self.n_timesteps))  # type: ignore[attr-defined]
-        study.enqueue_trial(params, user_attrs={"source": "config"})
-
-    def _create_study(self, storage: Any) -> optuna.Study:
+        """Create or load the study, check its algo/env and queue the config's trial."""
         name = self.tuning_study_name
         study = optuna.create_study(
-            storage=storage,
+            storage=self._open_storage(),
             study_name=name,
             sampler=self._create_sampler(self.sampler),  # type: ignore[attr-defined]
             pruner=self._create_pruner(self.pruner),  # type: ignore[attr-defined]
@@ -346,92 +342,24 @@ class TuningMixin:
             study.set_user_attr("algo", self.algo)  # type: ignore[attr-defined]
             study.set_user_attr("env", env)
             study.set_user_attr("command", " ".join(sys.orig_argv))
-        if study.trials and self.seed is not None:  # type: ignore[attr-defined]
-            # A re-run with the same --seed must not replay the configurations already tried.
-            seed = self.seed  # type: ignore[attr-defined]
-            self.seed = int(seed) + len(study.trials)  # type: ignore[attr-defined]
-            try:
-                study.sampler = self._create_sampler(self.sampler)  # type: ignore[attr-defined]
-            finally:
-                self.seed = seed  # type: ignore[attr-defined]
+        if study.trials:  # other processes or earlier runs: --seed must not replay their samples
+            study.sampler.reseed_rng()
+        self._enqueue_config(study)
         return study
 
-    @contextlib.contextmanager
-    def _study_lock(self) -> Iterator[None]:
-        with self._thread_lock, open(self._lock_path, "a") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(f, fcntl.LOCK_UN)
-
-    def _fail_stale(self, study: optuna.Study) -> None:
-        now, grace = time.time(), 3 * self._heartbeat
-        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            start = t.datetime_start.timestamp() if t.datetime_start else now
-            last = float(t.system_attrs.get(HEARTBEAT_ATTR, start))
-            if now - last > grace:
-                with contextlib.suppress(Exception):
-                    study._storage.set_trial_user_attr(
-                        t._trial_id, "fail_reason", f"no heartbeat for {now - last:.0f} s"
-                    )
-                    study._storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-                    print(f"Trial {t.number} had no heartbeat for {now - last:.0f} s: marked FAIL")
-
-    def _next_trial(self, study: optuna.Study, started: int) -> optuna.Trial | None | bool:
-        """A new trial, None when this process is done, False to wait and ask again."""
-        with self._study_lock():
-            self._fail_stale(study)
-            if self.max_total_trials is None:  # type: ignore[attr-defined]
-                return study.ask() if started < self.n_trials else None  # type: ignore[attr-defined]
-            trials = study.get_trials(deepcopy=False)
-            finished = sum(t.state in FINISHED for t in trials)
-            running = sum(t.state == TrialState.RUNNING for t in trials)
-            waiting = sum(t.state == TrialState.WAITING for t in trials)
-            if finished >= self.max_total_trials:  # type: ignore[attr-defined]
-                return None
-            if finished + running >= self.max_total_trials and not waiting:  # type: ignore[attr-defined]
-                return False
-            trial = study.ask()
-            study._storage.set_trial_system_attr(trial._trial_id, HEARTBEAT_ATTR, time.time())
-            return trial
-
-    def _worker(self, study: optuna.Study) -> None:
-        started, said_waiting = 0, False
-        while not self._stop.is_set():
-            trial = self._next_trial(study, started)
-            if trial is None:
-                return
-            if trial is False:
-                if not said_waiting:
-                    print("All remaining trials are running elsewhere: waiting for them")
-                    said_waiting = True
-                self._stop.wait(min(self._heartbeat, 5.0))
-                continue
-            said_waiting = False
-            started += 1
-            self._run_trial(study, trial)
-
-    def _run_trial(self, study: optuna.Study, trial: optuna.Trial) -> None:
-        state, value = TrialState.FAIL, None
-        with _Heartbeat(study._storage, trial._trial_id, self._heartbeat):
-            try:
-                value = self.objective(trial)
-                state = TrialState.COMPLETE
-            except optuna.TrialPruned:
-                state = TrialState.PRUNED
-            except KeyboardInterrupt:
-                trial.set_user_attr("fail_reason", "interrupted")
-                self._stop.set()
-            finally:
-                try:
-                    study.tell(trial, value if state == TrialState.COMPLETE else None, state=state)
-                except Exception as error:  # e.g. marked FAIL as stale by another process
-                    print(f"Could not record trial {trial.number}: {error}")
-        shown = "" if value is None else f": train IQM {value:.3f}"
-        test = trial.user_attrs.get("test_iqm") if hasattr(trial, "user_attrs") else None
-        test_text = "" if test is None else f", test IQM {test:.3f}"
-        print(f"Trial {trial.number} {state.name.lower()}{shown}{test_text}")
+    def _enqueue_config(self, study: optuna.Study) -> None:
+        """Queue the config's own hyperparameters (:func:`config_params`) as a trial (user
+        attr ``source: config``), so that the study holds the untuned baseline and never ends
+        below it; not when the study holds one already, waiting, running or finished (a
+        failed one is queued again by its retry, or, failed by an error, is replaced here).
+        The look and the enqueue are two storage calls (as in Optuna's ``skip_if_exists``):
+        two processes opening such a study in the same instant may both queue it."""
+        live = (TrialState.WAITING, TrialState.RUNNING, *FINISHED)
+        trials = study.get_trials(deepcopy=False, states=live)
+        if any(t.user_attrs.get("source") == "config" for t in trials):
+            return
+        params = config_params(self._hyperparams, int(self.n_timesteps))  # type: ignore[attr-defined]
+        study.enqueue_trial(params, user_attrs={"source": "config"})
 
     # -- objective ------------------------------------------------------------------------
     def _trial_evaluator(self, callbacks: list[BaseCallback]) -> MultiTaskEvaluator:
@@ -444,8 +372,8 @@ class TuningMixin:
         if given:
             train, test = given[0].task_sets["train"], given[0].task_sets.get("test")
         elif "tasks" in env_kwargs:
-            train = env_kwargs["tasks"]
-            test = _test_set_for(train)
+            train = as_task_set(env_kwargs["tasks"], "train", "env_kwargs.tasks")
+            test = test_set_for(train, env_kwargs["tasks"])
         else:
             raise _config_error(
                 f"-optimize needs a MultiTaskEvalCallback in the config or env_kwargs.tasks "
@@ -468,9 +396,12 @@ class TuningMixin:
         )
 
     def objective(self, trial: optuna.Trial) -> float:
+        """Train with the trial's hyperparameters; return the last train IQM (module
+        docstring). The trial's user attr ``worker`` is ``host:pid`` of this process."""
         algo, n_timesteps = self.algo, int(self.n_timesteps)  # type: ignore[attr-defined]
         kwargs = copy.deepcopy(self._hyperparams)  # type: ignore[attr-defined]
         sampled = HYPERPARAMS_SAMPLER[algo](trial, getattr(self, "n_actions", 0), self.n_envs, {})  # type: ignore[attr-defined]
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
         policy_kwargs.update(sampled.pop("policy_kwargs", {}))
         kwargs.update(sampled, policy_kwargs=policy_kwargs)
@@ -490,6 +421,9 @@ class TuningMixin:
         except (AssertionError, ValueError) as error:  # e.g. NaNs: prune, as rl_zoo3 does
             print(f"Trial {trial.number} failed with {error!r}: pruned")
             raise optuna.TrialPruned() from error
+        except KeyboardInterrupt:
+            self._interrupted.append(trial.number)
+            raise
         finally:
             evaluator.close()
         if evaluation.pruned:
@@ -513,7 +447,8 @@ class TuningMixin:
             **kwargs,
         )
         try:
-            model.learn(n_timesteps, callback=[*callbacks, _TrialCallback(evaluation)])
+            trial_callback = _TrialCallback(evaluation, self._stopping)
+            model.learn(n_timesteps, callback=[*callbacks, trial_callback])
             if not evaluation.pruned and evaluation.n_done < len(evaluation.points):
                 evaluation.evaluate(model, model.num_timesteps)
         finally:
@@ -540,6 +475,8 @@ class TuningMixin:
 
         def on_chunk(moe: Any, steps_per_policy: int) -> None:
             last[:] = [moe]
+            if self._stopping.is_set():
+                raise KeyboardInterrupt
             if not evaluation.evaluate(moe, steps_per_policy):
                 raise optuna.TrialPruned()
 
@@ -563,15 +500,15 @@ class TuningMixin:
 
     # -- the study ------------------------------------------------------------------------
     def hyperparameters_optimization(self) -> None:
+        """Run the study (module docstring) and write its report; SIGINT and SIGTERM stop it."""
         if self.algo not in HYPERPARAMS_SAMPLER:  # type: ignore[attr-defined]
             raise _config_error(f"no search space for --algo {self.algo}")  # type: ignore[attr-defined]
         self.tensorboard_log = None
-        try:
-            self._heartbeat = float(os.environ.get(HEARTBEAT_ENV, "10"))
-        except ValueError as error:
-            raise _config_error(f"{HEARTBEAT_ENV} must be a number of seconds") from error
-        self._thread_lock = threading.Lock()
-        self._stop = threading.Event()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ExperimentalWarning)
+            self._retry = RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
+        self._stopping = threading.Event()
+        self._interrupted: list[int] = []
         study = self._open_study()
         print(
             f"Study {study.study_name!r} in {self._storage_url}: sampler {self.sampler}, "  # type: ignore[attr-defined]
@@ -579,26 +516,36 @@ class TuningMixin:
             f"evaluations per trial; {len(study.trials)} trials so far"
         )
 
-        def on_term(signum: int, frame: Any) -> None:
+        def on_signal(signum: int, frame: Any) -> None:
+            self._stopping.set()  # the trials of the other --n-jobs threads
             raise KeyboardInterrupt
 
-        previous = signal.signal(signal.SIGTERM, on_term)
-        threads = [
-            threading.Thread(target=self._worker, args=(study,), daemon=True)
-            for _ in range(max(int(self.n_jobs), 1) - 1)  # type: ignore[attr-defined]
-        ]
+        previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
-            for thread in threads:
-                thread.start()
-            self._worker(study)
+            self._optimize(study)
         except KeyboardInterrupt:
-            self._stop.set()
+            for trial in study.get_trials(states=(TrialState.FAIL,)):
+                if trial.number in self._interrupted:
+                    self._retry(study, trial)
+            print(f"Interrupted; trials queued again: {sorted(self._interrupted) or 'none'}")
         finally:
-            self._stop.set()
-            for thread in threads:
-                thread.join()
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         self.write_tuning_report(study)
+
+    def _optimize(self, study: optuna.Study) -> None:
+        """``study.optimize`` with ``--n-jobs`` threads, for ``--n-trials`` trials or until
+        the study holds ``--max-total-trials`` finished ones (module docstring)."""
+        run: dict[str, Any] = {"n_jobs": self.n_jobs, "gc_after_trial": True}  # type: ignore[attr-defined]
+        total = self.max_total_trials  # type: ignore[attr-defined]
+        if total is None:
+            study.optimize(self.objective, n_trials=self.n_trials, **run)  # type: ignore[attr-defined]
+            return
+        done = len(study.get_trials(deepcopy=False, states=FINISHED))
+        if done >= total:
+            print(f"The study holds {done} finished trials (--max-total-trials {total})")
+            return
+        study.optimize(self.objective, callbacks=[MaxTrialsCallback(total, states=FINISHED)], **run)
 
     def write_tuning_report(self, study: optuna.Study) -> Path | None:
         """Write the report files (module docstring); return ``best.yml``'s path."""
@@ -607,7 +554,7 @@ class TuningMixin:
         trials = study.get_trials(deepcopy=False)
         counts = {s.name.lower(): sum(t.state == s for t in trials) for s in TrialState}
         print("Trials: " + ", ".join(f"{n} {k}" for k, n in counts.items() if n))
-        write_trials_csv(study, folder / "trials.csv")
+        study.trials_dataframe().to_csv(folder / "trials.csv", index=False)
         if not counts["complete"]:
             print("No complete trial yet: no best hyperparameters to write")
             return None
