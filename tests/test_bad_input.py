@@ -256,6 +256,8 @@ EXPERIMENT_CASES = [
     ("report of no folder", ["report", "{tmp}/none"], "none is not a directory"),
     ("report of a damaged results file", ["report", "{tmp}/damaged"],
      "results.npz is not a readable results file"),
+    ("report of unfinished runs only", ["report", "{tmp}/unfinished"],
+     "no finished run under"),
 ]  # fmt: skip
 
 
@@ -266,6 +268,8 @@ def test_reef_experiment_stops_with_one_line(tmp_path, capsys, argv, message):
     from reef_sb3.experiments.cli import main
 
     write(tmp_path / "damaged/runs/cddqn/seed_0/results.npz", b"garbage")
+    write(tmp_path / "damaged/runs/cddqn/seed_0/done.json", "{}")  # a finished run
+    write(tmp_path / "unfinished/runs/cddqn/seed_0/results.npz", b"partial")  # no done.json
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     if argv[0] == "run":
         argv += ["--out", str(tmp_path / "out"), "--no-progress"]
