@@ -97,6 +97,8 @@ def test_sigterm_mid_grid_then_rerun_skips_finished_runs_and_resumes_the_rest(tm
     assert "1 skipped, 1 done" in again.stdout
     assert {p: p.read_bytes() for p in first.rglob("*") if p.is_file()} == finished
     assert "Resuming" in (second / "train.log").read_text()
+    state = json.loads((second / "done.json").read_text())
+    assert state["attempts"] == 2 and state["wall_s_total"] > state["wall_s"]  # both parts
     for path in results_files(out).values():
         # every evaluation point is there, and only those: a resumed run keeps the grid
         assert load_results(path).timesteps.tolist() == [0, 1000, 2000, 3000]

@@ -55,6 +55,8 @@ run writes its replay buffer (up to 1.7 GB for the AUV MoE), so one per evaluati
 minutes per run; a crash loses at most a fifth of a run."""
 DONE_FILE = "done.json"
 """Marker written into a run's folder when it finished."""
+ATTEMPTS_FILE = "attempts.json"
+"""A run's earlier attempts that stopped unfinished (their wall times count in ``done.json``)."""
 EXPERIMENT_FILE = "experiment.json"
 """The experiment's description, written at the start into ``<out>``."""
 
@@ -257,7 +259,27 @@ def _move_aside(job: Job) -> str:
     return str(dest)
 
 
+def _attempts(job: Job) -> list[dict[str, Any]]:
+    """The run's earlier attempts that did not finish (``attempts.json``: start, wall time,
+    status), oldest first."""
+    path = Path(job.root, ATTEMPTS_FILE)
+    return json.loads(path.read_text()) if path.is_file() else []
+
+
+def _record_attempt(job: Job, started: float, status: str) -> None:
+    """Add an attempt that stopped without finishing to ``attempts.json``."""
+    attempt = {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
+        "wall_s": round(time.time() - started, 1),
+        "status": status,
+    }
+    write_json_atomically(Path(job.root, ATTEMPTS_FILE), [*_attempts(job), attempt])
+
+
 def _mark_done(job: Job, run_dir: Path, started: float, how: str) -> dict[str, Any]:
+    """Write ``done.json``: ``wall_s`` of this attempt, ``wall_s_total`` with the earlier
+    ones (:func:`_attempts`), after deleting the run's replay buffers."""
+    earlier = _attempts(job)
     freed = 0
     for buffer in sorted(run_dir.glob("*replay_buffer*.pkl")):
         freed += buffer.stat().st_size
@@ -271,6 +293,8 @@ def _mark_done(job: Job, run_dir: Path, started: float, how: str) -> dict[str, A
         "results": str(run_dir / "results.npz"),
         "how": how,
         "wall_s": round(time.time() - started, 1),
+        "wall_s_total": round(time.time() - started + sum(a["wall_s"] for a in earlier), 1),
+        "attempts": len(earlier) + 1,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "replay_buffers_deleted_bytes": freed,
     }
@@ -358,7 +382,9 @@ def _run_locked(job: Job, base: dict[str, Any]) -> dict[str, Any]:
         return {**base, "status": "failed", "error": "reef-train left no final model"}
     if status in (130, 143):
         _STOP.append(status - 128)  # the signal reached reef-train: this worker starts no more
+        _record_attempt(job, started, "interrupted")
         return {**base, "status": "interrupted"}
+    _record_attempt(job, started, "failed")
     return {**base, "status": "failed", "error": f"reef-train exit status {status}"}
 
 
