@@ -62,7 +62,7 @@ import numpy as np
 import yaml
 
 from reef_sb3.evaluation.results import load_results
-from reef_sb3.experiments.generalise import (
+from reef_sb3.experiments.replay import (
     DIFFERENCE,
     ENV_ID,
     EVAL_SEED,
