@@ -180,7 +180,7 @@ def test_two_processes_share_a_study_and_the_killed_ones_trial_is_retried(
     # The study and its config trial first: with SQLite two processes may both take a queued
     # trial (Optuna's FAQ: no SELECT ... FOR UPDATE), so none is queued when they start.
     assert tune(tmp_path, monkeypatch, *tune_args(config, "ddqn", "--n-trials", "1")) == 0
-    total = 5
+    total = 8  # room for the retry however many trials finish before the kill
     args = [*tune_args(config, "ddqn", "--max-total-trials", str(total)), "--no-optim-plots"]
     # one --seed: a process that opens a study with trials reseeds its sampler
     processes = (start(tmp_path, "first", *args, "--seed", "1"),
