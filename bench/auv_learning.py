@@ -7,26 +7,34 @@ env, the task drawn per episode, as ``reef-train`` does), starting from
 return, the success rate, the share of episodes that left the search area, and the mean
 episode length, then a table of the final points.
 
-Variants (``--variants``, default all):
+Variants (``--variants``, default all), each over the committed config:
 
 =============  ==============================================================================
-``config``     the committed config: observation scaling, ``reward_scale`` 0.01, 3-step
-               returns, final epsilon 0.05
+``config``     the committed config: observation scaling, ``reward_scale`` 0.01, 5-step
+               returns, one gradient step per env step, final epsilon 0.05
+``published``  ``n_steps=3``, ``train_freq=4``: the config of the first paper-budget runs
+               (``docs/results/auv``)
+``n3``         ``n_steps=3`` (with one update per step)
+``tf4``        ``train_freq=4`` (one update per 4 steps, with 5-step returns)
 ``raw-obs``    ``normalize_observation=False`` (raw SI values, ``t`` up to 250 s)
 ``no-rscale``  ``reward_scale=1`` (Q-targets of thousands under the Huber loss)
 ``one-step``   ``n_steps=1``
 ``eps-0.1``    ``exploration_final_eps=0.1`` (rl-blox's value)
-``rl-blox``    all four changes undone: the config before the AUV learned
+``rl-blox``    every learner-side change undone: the config before the AUV learned
 ``lr-decay``   candidates for a steadier final policy: the learning rate decays linearly
 ``polyak``     to 0 over the run; or Polyak target updates (``tau`` 0.005 every step)
+``gamma``      ``gamma=0.995``; ``exploration_fraction=0.3``; ``batch_size=256`` (about
+``explore``    2.4 times the wall time)
+``batch-256``
 =============  ==============================================================================
 
     python bench/auv_learning.py                      # all variants, seed 0, 250k steps
     python bench/auv_learning.py --variants config one-step --seed 1
 
-One seed per variant is a noisy comparison: over the five paper-budget seeds of
-``docs/results/auv`` cDDQN's final train IQM per seed spans about 150 (−135 to +13 with 25
-episodes per task in the runs' own logs); give ``--seed`` several values before concluding.
+One seed per variant is a noisy comparison: at the paper's budget cDDQN's final train IQM per
+seed spans about 150 with the ``published`` config (−135 to +13 over five seeds,
+``docs/results/auv``) and about 390 with this one (−168 to +223, ``docs/results/auv-cddqn``);
+give ``--seed`` several values before concluding, or run the paper-budget experiment.
 """
 
 from __future__ import annotations
@@ -53,19 +61,22 @@ KEYS = (
 )  # fmt: skip
 VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "config": ({}, {}),
+    "published": ({}, {"n_steps": 3, "train_freq": 4}),
+    "n3": ({}, {"n_steps": 3}),
+    "tf4": ({}, {"train_freq": 4}),
     "raw-obs": ({"normalize_observation": False}, {}),
     "no-rscale": ({}, {"reward_scale": 1.0}),
     "one-step": ({}, {"n_steps": 1}),
     "eps-0.1": ({}, {"exploration_final_eps": 0.1}),
     "rl-blox": (
         {"normalize_observation": False},
-        {"reward_scale": 1.0, "n_steps": 1, "exploration_final_eps": 0.1},
+        {"reward_scale": 1.0, "n_steps": 1, "exploration_final_eps": 0.1, "train_freq": 4},
     ),
     "lr-decay": ({}, {"learning_rate": "decay"}),
     "polyak": ({}, {"tau": 0.005, "target_update_interval": 1}),
-    "train-freq-1": ({}, {"train_freq": 1}),
-    "gamma-0.995": ({}, {"gamma": 0.995}),
-    "explore-0.3": ({}, {"exploration_fraction": 0.3}),
+    "gamma": ({}, {"gamma": 0.995}),
+    "explore": ({}, {"exploration_fraction": 0.3}),
+    "batch-256": ({}, {"batch_size": 256}),
 }
 """Variant name -> (env_kwargs changes, hyperparameter changes) over the config."""
 

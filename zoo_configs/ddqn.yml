@@ -48,8 +48,9 @@ ReefAUV-v0:
     normalize_observation: true            # ours: the paper's state in units of order one
   buffer_size: 250000                      # ours: the whole budget
   reward_scale: 0.01                       # ours: +-1000 terminal rewards become +-10
-  n_steps: 3                               # ours: 3-step returns
+  n_steps: 5                               # ours: 5-step returns (3 before; docs/results/auv-cddqn)
   exploration_final_eps: 0.05              # ours: 10 % random actions drift the vehicle out
+  train_freq: 1                            # ours: one gradient step per env step (4 before)
   callback:
     - reef_sb3.MultiTaskEvalCallback:
         env_id: ReefAUV-v0

@@ -50,7 +50,7 @@ ReefAUV-v0:
     normalize_observation: true            # ours, as cDDQN (ddqn.yml)
   buffer_size: 250000                      # ours
   reward_scale: 0.01                       # ours, as cDDQN
-  n_steps: 3                               # ours, as cDDQN
+  n_steps: 3                               # ours, as the published runs (cDDQN now 5, with train_freq 1)
   exploration_final_eps: 0.05              # ours, as cDDQN
   callback:
     - reef_sb3.MultiTaskEvalCallback:
