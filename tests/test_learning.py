@@ -78,11 +78,11 @@ not whether the learner learns."""
 @pytest.mark.slow
 def test_cddqn_learns_to_search_the_auv_reef_with_the_zoo_config():
     """About two CPU minutes: the committed AUV config (observation scaling, reward scale,
-    n-step returns, one update per step) on one task, evaluated every 10k steps as an
-    ``EvalCallback`` would. It fails if the learner, the config or the task breaks."""
+    n-step returns, one update per step) on one task, evaluated every 10k steps by
+    ``MultiTaskEvalCallback``. It fails if the learner, the config or the task breaks."""
     import yaml
-    from stable_baselines3.common.callbacks import BaseCallback
 
+    from reef_sb3.evaluation import MultiTaskEvalCallback
     from reef_sb3.tasks import task_set
     from reef_sb3.zoo_configs import CONFIG_DIR
 
@@ -98,16 +98,12 @@ def test_cddqn_learns_to_search_the_auv_reef_with_the_zoo_config():
     evaluator = MultiTaskEvaluator("ReefAUV-v0", [task], n_eval_episodes=5,
                                    env_kwargs=env_kwargs)  # fmt: skip
     untrained = evaluator.evaluate(model, 0)["train"]["mean_return"]
-    returns: dict[int, float] = {}
-
-    class Evaluate(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps % AUV_EVAL_EVERY == 0:
-                result = evaluator.evaluate(self.model, self.num_timesteps)["train"]
-                returns[self.num_timesteps] = result["mean_return"]
-            return True
-
-    model.learn(50_000, callback=Evaluate())
+    callback = MultiTaskEvalCallback(evaluator, eval_freq=AUV_EVAL_EVERY, eval_at_start=False,
+                                     verbose=0)  # fmt: skip
+    model.learn(50_000, callback=callback)
+    history = evaluator.results  # every evaluation: step 0 (untrained), then the callback's
+    rows = zip(history.timesteps, history.returns, strict=True)
+    returns = {int(t): float(r.mean()) for t, r in rows if t}
     print(f"cDDQN on {AUV_TASK}: untrained {untrained:.1f}, mean returns {returns}")
     assert untrained <= AUV_UNTRAINED_AT_MOST
     assert sorted(returns) == [10_000, 20_000, 30_000, 40_000, 50_000]
