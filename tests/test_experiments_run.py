@@ -220,3 +220,23 @@ def test_a_run_locked_by_another_process_is_left_to_it(tmp_path):
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         assert run_job(job)["status"] == "busy"
     assert not Path(job.root).exists()  # nothing was started, moved or resumed
+
+
+def _worker_pid(job) -> dict:
+    """A stand-in run (module level: spawned workers import it): the process it ran in."""
+    import os
+
+    return {"method": job.method, "seed": job.seed, "status": "done", "pid": os.getpid()}
+
+
+def test_every_run_gets_a_fresh_worker_process(tmp_path):
+    # a worker that goes on after a run keeps that run's memory (GBs of replay buffer)
+    from reef_sb3.experiments.runner import Job, _run_local
+
+    jobs = [Job("cddqn", s, ENV, "c.yml", str(tmp_path / f"seed_{s}"), str(tmp_path), 100, 50)
+            for s in range(4)]  # fmt: skip
+    states: list[dict] = []
+    assert _run_local(jobs, 2, states.append, run=_worker_pid)
+    assert sorted(s["seed"] for s in states) == list(range(4))
+    pids = [s["pid"] for s in states]
+    assert len(set(pids)) == 4, pids  # two workers, four runs: no worker ran two

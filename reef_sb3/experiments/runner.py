@@ -411,8 +411,21 @@ def _worker_init() -> None:
         signal.signal(sig, on_signal)
 
 
-def _run_local(jobs: list[Job], workers: int, on_result: Callable[[dict[str, Any]], None]) -> bool:
-    """Run ``jobs`` in ``workers`` spawned processes; False when stopped by a signal."""
+def _run_local(
+    jobs: list[Job],
+    workers: int,
+    on_result: Callable[[dict[str, Any]], None],
+    run: Callable[[Job], dict[str, Any]] = run_job,
+) -> bool:
+    """Run ``jobs`` (``run(job)`` each) in at most ``workers`` spawned processes at a time, a
+    fresh process per run; False when stopped by a signal.
+
+    A fresh process per run, because a run's memory is not given back to the system when it
+    ends in a process that goes on: the fixed grid's cDDQN worker held 10.8 GB after four
+    1M-step runs (about 2.8 GB of replay buffer each), and a MoE worker 13.4 GB in its second
+    run; two such workers made a 24 GB machine swap itself to a standstill. (Python 3.11's
+    ``max_tasks_per_child`` deadlocks for values above 1, cpython#115634; 1 is safe.)
+    """
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -422,6 +435,7 @@ def _run_local(jobs: list[Job], workers: int, on_result: Callable[[dict[str, Any
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_worker_init,
+        max_tasks_per_child=1,
     )
 
     def forward() -> None:
@@ -440,7 +454,7 @@ def _run_local(jobs: list[Job], workers: int, on_result: Callable[[dict[str, Any
             future.cancel()
         forward()
 
-    futures = {executor.submit(run_job, job): job for job in jobs}
+    futures = {executor.submit(run, job): job for job in jobs}
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         pending = set(futures)
@@ -480,7 +494,8 @@ def _run_ray(
         ) from None
     if not ray.is_initialized():
         ray.init(address=address, log_to_driver=False)
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+    # max_calls=1: a fresh worker process per run (memory, as in _run_local)
+    remote = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_job)
     refs = {remote.remote(job): job for job in jobs}
     pending = list(refs)
     try:
