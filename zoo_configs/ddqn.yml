@@ -18,6 +18,7 @@ ReefGrid-Fixed-v0: &grid
   target_update_interval: 1000             # rl-blox: hard target copy every 1000 steps
   exploration_fraction: 0.1                # rl-blox: epsilon 1 -> 0.1 over the first 10 %
   exploration_final_eps: 0.1               # rl-blox
+  reward_scale: 0.01                       # ours: Q-targets of +-10, not +-1000 (docs/results/minigrid-fixed-cddqn)
   callback:
     - reef_sb3.MultiTaskEvalCallback:
         env_id: ReefGrid-Fixed-v0
