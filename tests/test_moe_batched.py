@@ -350,3 +350,65 @@ def test_reward_scale_scales_the_stored_rewards_and_passes_to_the_experts(tmp_pa
     scaled.save(tmp_path / "moe")
     again = BatchedExperts.from_mixture(MixtureOfExperts.load(tmp_path / "moe"), grid_env())
     assert again.reward_scale == 0.1
+
+
+def test_uint8_observation_storage_trains_exactly_as_float32_in_a_quarter_of_the_memory(
+    tmp_path,
+):
+    kwargs = {"buffer_size": 400, "learning_starts": 50, "policy_kwargs": {"net_arch": [16]}}
+    full = BatchedExperts("MlpPolicy", grid_env(), TASKS, seed=4, **kwargs)
+    uint8 = {"observation_dtype": "uint8"}
+    compact = BatchedExperts(
+        "MlpPolicy", grid_env(), TASKS, seed=4, replay_buffer_kwargs=uint8, **kwargs
+    )
+    full.learn(600)  # the buffer wraps: every row was overwritten once
+    compact.learn(600)
+    for name in ("observations", "next_observations"):
+        stored, reference = getattr(compact.replay_buffer, name), getattr(full.replay_buffer, name)
+        assert stored.dtype == np.uint8 and stored.nbytes * 4 == reference.nbytes
+        np.testing.assert_array_equal(stored, reference)
+    sample = compact.replay_buffer.sample(8, rng=np.random.default_rng(0))
+    assert sample.observations.dtype == th.float32 == sample.next_observations.dtype
+    for a, b in zip(compact.q_net.stacked_parameters(), full.q_net.stacked_parameters(),
+                    strict=True):  # fmt: skip
+        assert th.equal(a, b)  # the same samples, so bitwise the same updates
+    # a checkpoint keeps the storage; the saved experts are plain DDQN (no such argument)
+    compact.save(tmp_path / "moe.zip")
+    compact.save_replay_buffer(tmp_path / "buffer.pkl")
+    resumed = BatchedExperts.load(tmp_path / "moe.zip", env=grid_env(seed=1), tasks=TASKS)
+    resumed.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert resumed.replay_buffer.observations.dtype == np.uint8
+    resumed.learn(20, reset_num_timesteps=False)
+    with zipfile.ZipFile(tmp_path / "moe.zip") as archive:
+        saved = io.BytesIO(archive.read("experts/000.zip"))
+    expert = DDQN.load(saved, env=grid_env(tasks=TASKS[:1]))
+    assert "observation_dtype" not in expert.replay_buffer_kwargs
+    expert.learn(60)  # its own float32 buffer
+    # an expert's view of the compact buffer trains on its own too (obs cast to float)
+    view_expert = compact.experts[1]
+    view_expert.set_env(grid_env(tasks=TASKS[1:2]))
+    view_expert.learn(20, reset_num_timesteps=False)
+
+
+def test_integer_observation_storage_refuses_what_it_cannot_hold_exactly():
+    from gymnasium import spaces
+
+    from reef_sb3.moe.expert_buffer import ExpertReplayBuffer
+
+    space, actions = spaces.Box(0, 1, (3,), np.float32), spaces.Discrete(2)
+    buffer = ExpertReplayBuffer(10, space, actions, device="cpu", n_experts=2,
+                                observation_dtype="uint8")  # fmt: skip
+    ok = np.array([[0, 1, 1], [1, 0, 0]], np.float32)
+    step = (np.zeros((2, 1)), np.zeros(2), np.zeros(2), [{}, {}])
+    buffer.add(ok, ok, *step)
+    for bad in (0.5, np.nan, 300.0, -1.0):
+        obs = ok.copy()
+        obs[1, 2] = bad
+        with pytest.raises(ValueError, match="observation_dtype uint8 cannot store"):
+            buffer.add(ok, obs, *step)
+    assert buffer.pos == 1  # nothing of a refused transition was stored
+    for dtype, match in (("float16", "integer dtype"), ("no-such-type", "not a numpy dtype")):
+        with pytest.raises(ValueError, match=match):
+            ExpertReplayBuffer(10, space, actions, device="cpu", observation_dtype=dtype)
+    plain = ExpertReplayBuffer(10, space, actions, device="cpu", observation_dtype="float32")
+    assert plain.observations.dtype == np.float32  # the space's own dtype: plain storage

@@ -13,6 +13,8 @@ ReefGrid-Fixed-v0: &grid
     tasks: reef_grid/train                 # paper: one expert per train task
   learning_rate: !!float 3e-4              # ours
   buffer_size: 1000000                     # ours (per expert)
+  replay_buffer_kwargs:                    # ours: the {0, 1} observations stored exactly as
+    observation_dtype: uint8               #   uint8 (2.8 GB for 4 x 1M, not 11 GB)
   learning_starts: 1000                    # ours
   batch_size: 64                           # rl-blox
   gamma: 0.99                              # rl-blox
@@ -49,6 +51,7 @@ ReefAUV-v0:
     tasks: reef_auv/train                  # paper: 20 experts
     normalize_observation: true            # ours, as cDDQN (ddqn.yml)
   buffer_size: 250000                      # ours
+  replay_buffer_kwargs: {}                 # SI observations: stored as float32
   reward_scale: 0.01                       # ours, as cDDQN
   n_steps: 3                               # ours, as the published runs (cDDQN now 5, with train_freq 1)
   exploration_final_eps: 0.05              # ours, as cDDQN

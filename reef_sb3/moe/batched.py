@@ -138,6 +138,13 @@ class BatchedExperts(OffPolicyAlgorithm):
     :param dispatch: the mixture's dispatch rule, ``"nearest"`` or ``"exact"``.
     :param reward_scale: factor of the rewards the experts store (:class:`reef_sb3.DDQN`'s
         ``reward_scale``; > 0, default 1); other than 1 needs ``DDQN`` experts.
+    :param replay_buffer_kwargs: extra arguments of the stacked
+        :class:`~reef_sb3.moe.expert_buffer.ExpertReplayBuffer`: ``n_steps`` (with
+        ``replay_buffer_class=NStepReplayBuffer``) and ``observation_dtype``, e.g. ``"uint8"``
+        to store integral observations (the grid's) exactly in a quarter of float32's memory.
+        The artefact :meth:`save` writes holds plain SB3 experts, without
+        ``observation_dtype``: give it again to :meth:`load` (rl_zoo3's resume does, from
+        the config); a pickled buffer (:meth:`load_replay_buffer`) keeps its own storage.
     :param seed: seeds the trainer (sampling, exploration) and the envs (sub-env ``i`` with
         ``seed + i``); expert ``i`` is built with ``seed + i``, so its initial network is the
         one ``expert_algo(policy, env, seed=seed + i)`` would have.
@@ -324,7 +331,12 @@ class BatchedExperts(OffPolicyAlgorithm):
         # SB3 records the buffer class it picked; keep the choice, so that loading the saved
         # expert picks it again (instead of warning that n_steps is ignored).
         expert.replay_buffer_class = self.replay_buffer_class
-        expert.replay_buffer_kwargs = copy.deepcopy(self.replay_buffer_kwargs)
+        # observation_dtype is the stacked buffer's (SB3's ReplayBuffer has no such argument).
+        expert.replay_buffer_kwargs = {
+            k: copy.deepcopy(v)
+            for k, v in self.replay_buffer_kwargs.items()
+            if k != "observation_dtype"
+        }
         return expert
 
     def _setup_model(self, experts: Sequence[DQN] | None = None) -> None:

@@ -42,8 +42,15 @@ class ExpertReplayBuffer(ReplayBuffer):
         is not a terminal transition.
     :param n_steps: steps of the n-step return (1: one-step transitions).
     :param gamma: discount of the n-step return.
-    :raises ValueError: ``n_steps < 1``, ``n_experts < 1``, or n-step with
-        ``optimize_memory_usage``.
+    :param observation_dtype: the dtype observations are *stored* in (default: the observation
+        space's). An integer dtype holds observations whose entries are all integers, such as
+        the grid's {0, 1} view and context, exactly in less memory (``"uint8"``: a quarter of
+        float32; 4 grid experts x 1M transitions take 2.8 GB instead of 11 GB). :meth:`add`
+        refuses an observation the dtype cannot hold exactly, and samples come back in the
+        observation space's dtype, so training sees the same numbers as with full storage.
+    :raises ValueError: ``n_steps < 1``, ``n_experts < 1``, n-step with
+        ``optimize_memory_usage``, or an ``observation_dtype`` that is not an integer dtype
+        or the space's own.
     """
 
     def __init__(
@@ -57,6 +64,7 @@ class ExpertReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
         n_steps: int = 1,
         gamma: float = 0.99,
+        observation_dtype: str | np.dtype | None = None,
     ) -> None:
         if int(n_experts) < 1:
             raise ValueError(f"n_experts must be >= 1, got {n_experts}")
@@ -76,6 +84,68 @@ class ExpertReplayBuffer(ReplayBuffer):
         )
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
+        self._storage_dtype = self._check_storage_dtype(observation_dtype)
+        if self._storage_dtype is not None:
+            shape = (self.buffer_size, self.n_envs, *self.obs_shape)
+            self.observations = np.zeros(shape, dtype=self._storage_dtype)
+            if self.next_observations is not None:
+                self.next_observations = np.zeros(shape, dtype=self._storage_dtype)
+
+    def _check_storage_dtype(self, dtype: str | np.dtype | None) -> np.dtype | None:
+        """The integer storage dtype, or None to store in the space's dtype."""
+        if dtype is None:
+            return None
+        try:
+            storage = np.dtype(dtype)
+        except TypeError:
+            raise ValueError(f"observation_dtype {dtype!r} is not a numpy dtype") from None
+        if storage == self.observation_space.dtype:
+            return None
+        if not np.issubdtype(storage, np.integer):
+            raise ValueError(
+                f"observation_dtype must be an integer dtype (it stores integral observations "
+                f"exactly) or the observation space's {self.observation_space.dtype}, got "
+                f"{storage}"
+            )
+        return storage
+
+    def _check_storable(self, name: str, values: np.ndarray) -> None:
+        """Refuse ``values`` the storage dtype cannot hold exactly (a silent cast would)."""
+        if self._storage_dtype is None:
+            return
+        values = np.asarray(values)
+        info = np.iinfo(self._storage_dtype)
+        exact = np.isfinite(values) & (values == np.round(values))
+        exact &= (values >= info.min) & (values <= info.max)
+        if not exact.all():
+            bad = values[~exact].flat[0]
+            raise ValueError(
+                f"{name} holds {bad!r}, which the replay buffer's observation_dtype "
+                f"{self._storage_dtype} cannot store exactly (integers in [{info.min}, "
+                f"{info.max}] only); store these observations in the space's dtype "
+                "(no observation_dtype)"
+            )
+
+    def add(  # type: ignore[override]
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """SB3's ``ReplayBuffer.add`` (one row: one transition per expert), first refusing
+        observations the storage dtype cannot hold exactly (class docstring)."""
+        self._check_storable("obs", obs)
+        self._check_storable("next_obs", next_obs)
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _observations(self, values: np.ndarray) -> np.ndarray:
+        """Stored observations back in the observation space's dtype."""
+        if self._storage_dtype is None:
+            return values
+        return values.astype(self.observation_space.dtype)
 
     @property
     def n_experts(self) -> int:
@@ -122,9 +192,9 @@ class ExpertReplayBuffer(ReplayBuffer):
             next_obs = self.next_observations[batch_inds, column]
         dones = self.dones[batch_inds, column] * (1 - self.timeouts[batch_inds, column])
         data = (
-            self._normalize_obs(self.observations[batch_inds, column], env),
+            self._normalize_obs(self._observations(self.observations[batch_inds, column]), env),
             self.actions[batch_inds, column],
-            self._normalize_obs(next_obs, env),
+            self._normalize_obs(self._observations(next_obs), env),
             dones[..., None],
             self._normalize_reward(self.rewards[batch_inds, column][..., None], env),
         )
@@ -158,13 +228,15 @@ class ExpertReplayBuffer(ReplayBuffer):
             discounts = self.gamma ** np.arange(self.n_steps, dtype=np.float32)
             n_step_returns = (rewards_seq * discounts * mask).sum(axis=2, keepdims=True)
             last_indices = (batch_inds + done_idx) % self.buffer_size
-            next_obs = self._normalize_obs(self.next_observations[last_indices, column], env)
+            next_obs = self._normalize_obs(
+                self._observations(self.next_observations[last_indices, column]), env
+            )
             next_dones = self.dones[last_indices, column][..., None].astype(np.float32)
             next_timeouts = self.timeouts[last_indices, column][..., None].astype(np.float32)
             final_dones = next_dones * (1.0 - next_timeouts)
         finally:
             self.timeouts[last_valid_index] = original_timeouts
-        obs = self._normalize_obs(self.observations[batch_inds, column], env)
+        obs = self._normalize_obs(self._observations(self.observations[batch_inds, column]), env)
         return ReplayBufferSamples(
             observations=self.to_torch(obs, copy=False),
             actions=self.to_torch(self.actions[batch_inds, column], copy=False),
@@ -194,6 +266,7 @@ class ExpertReplayBuffer(ReplayBuffer):
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickle, padding the rows of a buffer that was not full back to ``buffer_size``."""
         self.__dict__.update(state)
+        self.__dict__.setdefault("_storage_dtype", None)  # a buffer pickled before the option
         for key in self._ARRAYS:
             array = getattr(self, key, None)
             if isinstance(array, np.ndarray) and array.shape[0] != self.buffer_size:
@@ -244,5 +317,7 @@ class ExpertReplayBuffer(ReplayBuffer):
             target = getattr(self, key, None)
             if isinstance(target, np.ndarray):
                 for i, buffer in enumerate(buffers):
+                    if key in ("observations", "next_observations"):
+                        self._check_storable(f"expert {i}'s {key}", getattr(buffer, key))
                     target[:, i] = getattr(buffer, key)[:, 0]
         self.pos, self.full = int(buffers[0].pos), bool(buffers[0].full)
