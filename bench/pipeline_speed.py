@@ -91,7 +91,10 @@ def experiment_estimate(name: str, fractions: tuple[int, int], quick: bool) -> l
     ``T = a + b * steps`` (``a``: the evaluations and set-up, ``b``: training per step per
     policy) and extrapolated to the full budget. The evaluations' cost is that of policies
     trained on the short budgets, which play shorter or longer episodes than fully trained ones:
-    the figure is an estimate, not a measurement of the full run.
+    the figure is an estimate, not a measurement of the full run. On the grid experiments it
+    understated the measured full runs 3-4x (README, wall-time table): the short runs' small
+    replay buffers stay in the CPU caches, they ran alone rather than two at a time, and
+    their policies end episodes sooner.
     """
     from reef_sb3.experiments.specs import EXPERIMENTS
 
