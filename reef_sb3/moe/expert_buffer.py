@@ -109,15 +109,17 @@ class ExpertReplayBuffer(ReplayBuffer):
             )
         return storage
 
-    def _check_storable(self, name: str, values: np.ndarray) -> None:
-        """Refuse ``values`` the storage dtype cannot hold exactly (a silent cast would)."""
+    def _stored(self, name: str, values: np.ndarray) -> np.ndarray:
+        """``values`` in the storage dtype; refuses values it cannot hold exactly (a silent
+        cast would change them)."""
         if self._storage_dtype is None:
-            return
+            return values
         values = np.asarray(values)
-        info = np.iinfo(self._storage_dtype)
-        exact = np.isfinite(values) & (values == np.round(values))
-        exact &= (values >= info.min) & (values <= info.max)
+        with np.errstate(invalid="ignore"):  # NaN, inf, out of range: cast to some integer
+            stored = values.astype(self._storage_dtype)
+        exact = stored == values  # an exact value survives the cast; no other value does
         if not exact.all():
+            info = np.iinfo(self._storage_dtype)
             bad = values[~exact].flat[0]
             raise ValueError(
                 f"{name} holds {bad!r}, which the replay buffer's observation_dtype "
@@ -125,6 +127,7 @@ class ExpertReplayBuffer(ReplayBuffer):
                 f"{info.max}] only); store these observations in the space's dtype "
                 "(no observation_dtype)"
             )
+        return stored
 
     def add(  # type: ignore[override]
         self,
@@ -137,8 +140,7 @@ class ExpertReplayBuffer(ReplayBuffer):
     ) -> None:
         """SB3's ``ReplayBuffer.add`` (one row: one transition per expert), first refusing
         observations the storage dtype cannot hold exactly (class docstring)."""
-        self._check_storable("obs", obs)
-        self._check_storable("next_obs", next_obs)
+        obs, next_obs = self._stored("obs", obs), self._stored("next_obs", next_obs)
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _observations(self, values: np.ndarray) -> np.ndarray:
@@ -317,7 +319,8 @@ class ExpertReplayBuffer(ReplayBuffer):
             target = getattr(self, key, None)
             if isinstance(target, np.ndarray):
                 for i, buffer in enumerate(buffers):
+                    source = getattr(buffer, key)[:, 0]
                     if key in ("observations", "next_observations"):
-                        self._check_storable(f"expert {i}'s {key}", getattr(buffer, key))
-                    target[:, i] = getattr(buffer, key)[:, 0]
+                        source = self._stored(f"expert {i}'s {key}", source)
+                    target[:, i] = source
         self.pos, self.full = int(buffers[0].pos), bool(buffers[0].full)
