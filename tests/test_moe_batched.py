@@ -392,6 +392,7 @@ def test_uint8_observation_storage_trains_exactly_as_float32_in_a_quarter_of_the
 
 def test_integer_observation_storage_refuses_what_it_cannot_hold_exactly():
     from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
 
     from reef_sb3.moe.expert_buffer import ExpertReplayBuffer
 
@@ -407,6 +408,11 @@ def test_integer_observation_storage_refuses_what_it_cannot_hold_exactly():
         with pytest.raises(ValueError, match="observation_dtype uint8 cannot store"):
             buffer.add(ok, obs, *step)
     assert buffer.pos == 1  # nothing of a refused transition was stored
+    singles = [ReplayBuffer(10, space, actions, device="cpu") for _ in range(2)]
+    for single, value in zip(singles, (1.0, 0.25), strict=True):  # expert 1's is not integral
+        single.add(ok[:1] * value, ok[:1], np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    with pytest.raises(ValueError, match="expert 1's observations holds 0.25"):
+        buffer.fill_from(singles)
     for dtype, match in (("float16", "integer dtype"), ("no-such-type", "not a numpy dtype")):
         with pytest.raises(ValueError, match=match):
             ExpertReplayBuffer(10, space, actions, device="cpu", observation_dtype=dtype)

@@ -120,7 +120,7 @@ class ExpertReplayBuffer(ReplayBuffer):
         exact = stored == values  # an exact value survives the cast; no other value does
         if not exact.all():
             info = np.iinfo(self._storage_dtype)
-            bad = values[~exact].flat[0]
+            bad = values[~exact].flat[0].item()
             raise ValueError(
                 f"{name} holds {bad!r}, which the replay buffer's observation_dtype "
                 f"{self._storage_dtype} cannot store exactly (integers in [{info.min}, "
