@@ -281,7 +281,9 @@ class ExpertReplayBuffer(ReplayBuffer):
         with ``n_steps > 1``) with ``n_envs=1`` whose arrays are *views* of column ``index``:
         no copy, it sees every later ``add``. Its ``pos``/``full`` are copies of this buffer's
         at the call (:meth:`BatchedExperts.mixture` refreshes them); pickling it (SB3's
-        ``save_replay_buffer``) writes that expert's transitions only.
+        ``save_replay_buffer``) writes that expert's transitions only. With an integer
+        ``observation_dtype`` its observation arrays are of that dtype, and SB3's ``sample``
+        returns them so (DQN's policies cast observations to float).
 
         :raises IndexError: ``index`` outside ``0 .. n_experts - 1``.
         """
