@@ -418,3 +418,36 @@ def test_integer_observation_storage_refuses_what_it_cannot_hold_exactly():
             ExpertReplayBuffer(10, space, actions, device="cpu", observation_dtype=dtype)
     plain = ExpertReplayBuffer(10, space, actions, device="cpu", observation_dtype="float32")
     assert plain.observations.dtype == np.float32  # the space's own dtype: plain storage
+
+
+def test_memory_warning_counts_the_storage_dtype(monkeypatch):
+    """SB3 warns when a buffer exceeds the available memory, counting float32 observations:
+    an integer-storage buffer warns on its own bytes instead (no false alarm, and a real one
+    with the real figure)."""
+    import warnings
+    from types import SimpleNamespace
+
+    import psutil
+    from gymnasium import spaces
+
+    from reef_sb3.moe.expert_buffer import ExpertReplayBuffer
+
+    space, actions = spaces.Box(0, 1, (100,), np.float32), spaces.Discrete(2)
+    kwargs = {"device": "cpu", "n_experts": 2, "observation_dtype": "uint8"}
+    small = ExpertReplayBuffer(1000, space, actions, **kwargs)
+    uint8_bytes = sum(a.nbytes for a in (small.observations, small.next_observations,
+                                         small.actions, small.rewards, small.dones))  # fmt: skip
+    float32_bytes = uint8_bytes + 3 * (small.observations.nbytes + small.next_observations.nbytes)
+
+    def available(n_bytes: int) -> None:
+        monkeypatch.setattr(psutil, "virtual_memory", lambda: SimpleNamespace(available=n_bytes))
+
+    available((uint8_bytes + float32_bytes) // 2)  # enough for uint8, not for float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ExpertReplayBuffer(1000, space, actions, **kwargs)
+    with pytest.warns(UserWarning, match="enough memory"):
+        ExpertReplayBuffer(1000, space, actions, device="cpu", n_experts=2)
+    available(uint8_bytes - 1)
+    with pytest.warns(UserWarning, match=f"{uint8_bytes / 1e9:.2f}GB > "):
+        ExpertReplayBuffer(1000, space, actions, **kwargs)

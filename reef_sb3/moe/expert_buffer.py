@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -14,6 +15,11 @@ from stable_baselines3.common.type_aliases import (
     ReplayBufferSamples,
 )
 from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
+
+try:
+    import psutil
+except ImportError:  # as SB3: no memory check without psutil
+    psutil = None
 
 __all__ = ["ExpertReplayBuffer"]
 
@@ -72,42 +78,43 @@ class ExpertReplayBuffer(ReplayBuffer):
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
         if n_steps > 1 and optimize_memory_usage:
             raise ValueError("n-step returns do not support optimize_memory_usage=True (as SB3)")
-        # SB3 divides the size among the envs; each expert gets the whole buffer_size.
-        super().__init__(
-            int(buffer_size) * int(n_experts),
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=int(n_experts),
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
+        storage = _storage_dtype(observation_dtype, observation_space)
+        with warnings.catch_warnings():
+            if storage is not None:  # SB3 counts the space's dtype: checked below instead
+                warnings.filterwarnings("ignore", message=_SB3_MEMORY_WARNING)
+            # SB3 divides the size among the envs; each expert gets the whole buffer_size.
+            super().__init__(
+                int(buffer_size) * int(n_experts),
+                observation_space,
+                action_space,
+                device=device,
+                n_envs=int(n_experts),
+                optimize_memory_usage=optimize_memory_usage,
+                handle_timeout_termination=handle_timeout_termination,
+            )
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
-        self._storage_dtype = self._check_storage_dtype(observation_dtype)
-        if self._storage_dtype is not None:
+        self._storage_dtype = storage
+        if storage is not None:
             shape = (self.buffer_size, self.n_envs, *self.obs_shape)
-            self.observations = np.zeros(shape, dtype=self._storage_dtype)
+            self.observations = np.zeros(shape, dtype=storage)
             if self.next_observations is not None:
-                self.next_observations = np.zeros(shape, dtype=self._storage_dtype)
+                self.next_observations = np.zeros(shape, dtype=storage)
+            self._check_memory()
 
-    def _check_storage_dtype(self, dtype: str | np.dtype | None) -> np.dtype | None:
-        """The integer storage dtype, or None to store in the space's dtype."""
-        if dtype is None:
-            return None
-        try:
-            storage = np.dtype(dtype)
-        except TypeError:
-            raise ValueError(f"observation_dtype {dtype!r} is not a numpy dtype") from None
-        if storage == self.observation_space.dtype:
-            return None
-        if not np.issubdtype(storage, np.integer):
-            raise ValueError(
-                f"observation_dtype must be an integer dtype (it stores integral observations "
-                f"exactly) or the observation space's {self.observation_space.dtype}, got "
-                f"{storage}"
+    def _check_memory(self) -> None:
+        """SB3's warning when the buffer's arrays exceed the available memory, counted in
+        the storage dtype (SB3 itself counts the observation space's)."""
+        if psutil is None:
+            return
+        arrays = (self.observations, self.next_observations, self.actions, self.rewards)
+        nbytes = sum(a.nbytes for a in arrays if a is not None) + self.dones.nbytes
+        available = psutil.virtual_memory().available
+        if nbytes > available:
+            warnings.warn(
+                f"{_SB3_MEMORY_WARNING} {nbytes / 1e9:.2f}GB > {available / 1e9:.2f}GB",
+                stacklevel=3,
             )
-        return storage
 
     def _stored(self, name: str, values: np.ndarray) -> np.ndarray:
         """``values`` in the storage dtype; refuses values it cannot hold exactly (a silent
@@ -326,3 +333,30 @@ class ExpertReplayBuffer(ReplayBuffer):
                         source = self._stored(f"expert {i}'s {key}", source)
                     target[:, i] = source
         self.pos, self.full = int(buffers[0].pos), bool(buffers[0].full)
+
+
+_SB3_MEMORY_WARNING = (
+    "This system does not have apparently enough memory to store the complete replay buffer"
+)
+"""The start of SB3's ``ReplayBuffer`` warning (``ExpertReplayBuffer`` words its own alike)."""
+
+
+def _storage_dtype(dtype: str | np.dtype | None, space: spaces.Space) -> np.dtype | None:
+    """The integer storage dtype for ``observation_dtype``, or None to store in the space's.
+
+    :raises ValueError: not a numpy dtype, or neither an integer dtype nor the space's own.
+    """
+    if dtype is None:
+        return None
+    try:
+        storage = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"observation_dtype {dtype!r} is not a numpy dtype") from None
+    if storage == space.dtype:
+        return None
+    if not np.issubdtype(storage, np.integer):
+        raise ValueError(
+            f"observation_dtype must be an integer dtype (it stores integral observations "
+            f"exactly) or the observation space's {space.dtype}, got {storage}"
+        )
+    return storage
