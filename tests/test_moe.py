@@ -456,6 +456,10 @@ BROKEN = {
     ),
     "newer format": ({"edit": lambda m: m.update(format_version=99)}, "format_version 99"),
     "bad dispatch": ({"edit": lambda m: m.update(dispatch="vote")}, "unknown dispatch"),
+    "trainer_kwargs not an object": (
+        {"edit": lambda m: m.update(trainer_kwargs=["uint8"])},
+        "field 'trainer_kwargs' is not an object",
+    ),
 }
 
 

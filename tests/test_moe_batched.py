@@ -379,6 +379,15 @@ def test_uint8_observation_storage_trains_exactly_as_float32_in_a_quarter_of_the
     resumed.load_replay_buffer(tmp_path / "buffer.pkl")
     assert resumed.replay_buffer.observations.dtype == np.uint8
     resumed.learn(20, reset_num_timesteps=False)
+    # the manifest records the storage: loading alone builds it again, unless overridden
+    recorded = {"replay_buffer_kwargs": {"observation_dtype": "uint8"}}
+    assert MixtureOfExperts.load(tmp_path / "moe.zip").trainer_kwargs == recorded
+    fresh = BatchedExperts.load(tmp_path / "moe.zip", env=grid_env(seed=1))
+    assert fresh.replay_buffer.observations.dtype == np.uint8
+    fresh.save(tmp_path / "again.zip")
+    assert MixtureOfExperts.load(tmp_path / "again.zip").trainer_kwargs == recorded
+    wide = BatchedExperts.load(tmp_path / "moe.zip", env=grid_env(seed=1), replay_buffer_kwargs={})
+    assert wide.replay_buffer.observations.dtype == np.float32
     with zipfile.ZipFile(tmp_path / "moe.zip") as archive:
         saved = io.BytesIO(archive.read("experts/000.zip"))
     expert = DDQN.load(saved, env=grid_env(tasks=TASKS[:1]))

@@ -315,6 +315,8 @@ def _parse_manifest(raw: bytes, target: Path) -> dict[str, Any]:
     for key, kind in (("dispatch", str), ("context_dim", int), ("experts", list)):
         if not isinstance(manifest.get(key), kind):
             raise MoEFormatError(f"{where}: field {key!r} missing or not a {kind.__name__}")
+    if not isinstance(manifest.get("trainer_kwargs", {}), dict):
+        raise MoEFormatError(f"{where}: field 'trainer_kwargs' is not an object")
     if not manifest["experts"]:
         raise MoEFormatError(f"{where}: the expert list is empty")
     for i, entry in enumerate(manifest["experts"]):

@@ -142,9 +142,10 @@ class BatchedExperts(OffPolicyAlgorithm):
         :class:`~reef_sb3.moe.expert_buffer.ExpertReplayBuffer`: ``n_steps`` (with
         ``replay_buffer_class=NStepReplayBuffer``) and ``observation_dtype``, e.g. ``"uint8"``
         to store integral observations (the grid's) exactly in a quarter of float32's memory.
-        The artefact :meth:`save` writes holds plain SB3 experts, without
-        ``observation_dtype``: give it again to :meth:`load` (rl_zoo3's resume does, from
-        the config); a pickled buffer (:meth:`load_replay_buffer`) keeps its own storage.
+        The experts that :meth:`save` writes stay plain SB3 (without ``observation_dtype``);
+        the artefact's manifest records it (``trainer_kwargs``), and :meth:`load` builds the
+        same storage again unless given other ``replay_buffer_kwargs``. A pickled buffer
+        (:meth:`load_replay_buffer`) keeps its own storage.
     :param seed: seeds the trainer (sampling, exploration) and the envs (sub-env ``i`` with
         ``seed + i``); expert ``i`` is built with ``seed + i``, so its initial network is the
         one ``expert_algo(policy, env, seed=seed + i)`` would have.
@@ -712,6 +713,12 @@ class BatchedExperts(OffPolicyAlgorithm):
         if not isinstance(path, str | pathlib.Path):
             raise TypeError(f"BatchedExperts.save needs a file path, got {type(path).__name__}")
         self._sync_experts(optimizer_state=True)
+        dtype = self.replay_buffer_kwargs.get("observation_dtype")
+        self._mixture.trainer_kwargs = (
+            {"replay_buffer_kwargs": {"observation_dtype": np.dtype(dtype).name}}
+            if dtype is not None
+            else {}
+        )
         self._mixture.save(path)
 
     @classmethod
@@ -797,6 +804,10 @@ class BatchedExperts(OffPolicyAlgorithm):
                 buffer_kwargs.pop("gamma", None)
             hyperparams["replay_buffer_class"] = None
             hyperparams["replay_buffer_kwargs"] = buffer_kwargs
+        saved = mixture.trainer_kwargs.get("replay_buffer_kwargs", {})  # what save recorded
+        if not isinstance(saved, dict):
+            raise ValueError(f"the mixture's trainer_kwargs.replay_buffer_kwargs: {saved!r}")
+        hyperparams["replay_buffer_kwargs"] = {**hyperparams["replay_buffer_kwargs"], **saved}
         counts = {int(e.num_timesteps) for e in experts}
         if len(counts) != 1:
             raise ValueError(f"the experts have taken different numbers of steps: {sorted(counts)}")

@@ -137,7 +137,10 @@ class MixtureOfExperts:
     Attributes: ``experts`` (tuple), ``names`` (tuple of str), ``contexts``
     ((n_experts, context_dim) float32, read-only), ``context_dim``, ``observation_space`` and
     ``action_space`` (the experts', or None for duck-typed experts), ``last_expert_indices``
-    ((batch,) int64 after each :meth:`predict`, None before).
+    ((batch,) int64 after each :meth:`predict`, None before), ``trainer_kwargs`` (a JSON
+    object of the trainer's settings that the experts' own files do not hold, e.g.
+    :class:`reef_sb3.BatchedExperts`' ``{"replay_buffer_kwargs": {"observation_dtype":
+    "uint8"}}``; saved in the manifest, empty by default).
     """
 
     def __init__(
@@ -194,6 +197,7 @@ class MixtureOfExperts:
         self._dispatch = _parse_rule(dispatch)
         self.observation_space, self.action_space = self._check_spaces()
         self.last_expert_indices: np.ndarray | None = None
+        self.trainer_kwargs: dict[str, Any] = {}
 
     # -- construction checks --------------------------------------------------------------
     def _check_spaces(self) -> tuple[spaces.Space | None, spaces.Space | None]:
@@ -505,6 +509,7 @@ class MixtureOfExperts:
             "observation_shape": _space_shape(self.observation_space),
             "steps_per_policy": self.steps_per_policy,
             "total_steps": self.total_steps,
+            **({"trainer_kwargs": self.trainer_kwargs} if self.trainer_kwargs else {}),
             "experts": entries,
         }
 
@@ -516,6 +521,7 @@ class MixtureOfExperts:
             manifest.json       {"format": "reef_sb3.moe", "format_version": 2,
                                  "reef_sb3_version", "dispatch", "context_dim",
                                  "observation_shape", "steps_per_policy", "total_steps",
+                                 "trainer_kwargs" (only when not empty),
                                  "experts": [{"name", "context", "algo" (a name in
                                               EXPERT_ALGOS, e.g. "ddqn"), "file",
                                               "num_timesteps", "sha256"}, ...]}
@@ -623,10 +629,12 @@ class MixtureOfExperts:
                 )
         try:
             pairs = zip(manifest["experts"], models, strict=True)
-            return cls(
+            mixture = cls(
                 [(entry["context"], model) for entry, model in pairs],
                 dispatch=manifest["dispatch"],
                 names=[entry["name"] for entry in manifest["experts"]],
             )
         except ValueError as exc:
             raise MoEFormatError(f"{target}: the manifest does not fit its experts: {exc}") from exc
+        mixture.trainer_kwargs = manifest.get("trainer_kwargs", {})
+        return mixture
