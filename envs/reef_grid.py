@@ -415,7 +415,7 @@ class ReefGridEnv(MiniGridEnv):
         ax, ay = self.agent_pos
         if self._cells[ax + pad, ay + pad] != EMPTY:
             raise ValueError(f"the agent starts on an occupied cell {self.agent_pos}")
-        self._n_targets = int(sum(self._is_target[int(c)] for c in self._cells.ravel()))
+        self._n_targets = int(np.asarray(self._is_target)[self._cells].sum())
         if self._n_targets == 0:
             raise ValueError(f"the layout has no ball of the colours of interest ({self.mission})")
         self._found = 0

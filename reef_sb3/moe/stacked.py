@@ -99,6 +99,10 @@ class StackedQNetwork(nn.Module):
         self.weights = nn.ParameterList([nn.Parameter(w) for w in weights])
         self.biases = nn.ParameterList([nn.Parameter(b) for b in biases])
         self.activation = activation
+        # The same Parameter objects as a plain tuple: indexing a ParameterList costs more
+        # than the forward pass of one observation per expert (load_state_dict and .to()
+        # update the parameters in place, so the tuple stays theirs).
+        self._layers = tuple(zip(self.weights, self.biases, strict=True))
 
     @classmethod
     def from_q_nets(cls, q_nets: Sequence[nn.Module]) -> StackedQNetwork:
@@ -126,8 +130,8 @@ class StackedQNetwork(nn.Module):
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """Q-values (N, batch, n_actions) of observations (N, batch, obs_dim)."""
         x = obs
-        last = len(self.weights) - 1
-        for j, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+        last = len(self._layers) - 1
+        for j, (w, b) in enumerate(self._layers):
             x = th.baddbmm(b, x, w)
             if j < last and self.activation is not None:
                 x = self.activation(x)
