@@ -6,7 +6,9 @@
   Goal: <= 2.5x.
 * ``ReefAUVVecEnv`` at N = 20: env steps per second against 20 ``ReefAUV-v0`` in SB3's
   ``DummyVecEnv`` (``make_vec_env("ReefAUV-v0", 20)``, with its ``Monitor``). Goal: >= 3x.
-  Also against its own PyBullet floor (the same calls for 20 bodies in one world).
+  The default engine (``"numba"``: PyBullet's rigid-body step reproduced in a compiled
+  kernel) and ``engine="pybullet"`` (20 bodies in one PyBullet world), each also against the
+  PyBullet floor of 20 bodies in one world (the bare calls above, per body).
 * ``ReefAUVVecEnv`` at N = 100 and N = 500: env steps per second against N = 20's.
 
 The variants of a figure run in turns and each figure is the best of its repeats, so load
@@ -136,11 +138,14 @@ def measure(quick: bool = False) -> list[dict[str, Any]]:
     dummy.reset()
     batched = ReefAUVVecEnv(n, tasks=TASKS, seed=0)
     batched.reset()
-    floor_fleet = ReefAUVVecEnv(n)
+    in_world = ReefAUVVecEnv(n, tasks=TASKS, seed=0, engine="pybullet")
+    in_world.reset()
+    floor_fleet = ReefAUVVecEnv(n, engine="pybullet")
     floor_fleet.reset()
     vec = _best(
         {
             "batched": _vec_step(batched, 50 * scale),
+            "in_world": _vec_step(in_world, 50 * scale),
             "dummy": _vec_step(dummy, 50 * scale),
             "floor": _floor(
                 floor_fleet.physics_client_id, floor_fleet.fleet.bodies, floor_fleet.substeps,
@@ -150,22 +155,27 @@ def measure(quick: bool = False) -> list[dict[str, Any]]:
         repeats,
     )  # fmt: skip
     floor_fleet.close()
+    in_world.close()
     dummy.close()
     vec["floor"] /= n
-    ratio = vec["dummy"] / vec["batched"]
-    rows.append({
-        "name": f"ReefAUVVecEnv N={n} env steps/s",
-        "value": 1.0 / vec["batched"], "unit": "steps/s",
-        "reference": f"DummyVecEnv of {n} ReefAUV-v0: {1.0 / vec['dummy']:,.0f} steps/s",
-        "ratio": ratio,
-        "goal": f">= {BATCHED_GOAL} ({'ok' if ratio >= BATCHED_GOAL else 'MISSED'})",
-    })  # fmt: skip
-    rows.append({
-        "name": f"ReefAUVVecEnv N={n} step per env",
-        "value": vec["batched"] * 1e6, "unit": "us",
-        "reference": f"PyBullet floor {vec['floor'] * 1e6:.1f} us per env ({n} bodies, 1 world)",
-        "ratio": vec["batched"] / vec["floor"], "goal": "",
-    })  # fmt: skip
+    for key, label in (("batched", ""), ("in_world", " (pybullet)")):
+        ratio = vec["dummy"] / vec[key]
+        rows.append({
+            "name": f"ReefAUVVecEnv{label} N={n} env steps/s",
+            "value": 1.0 / vec[key], "unit": "steps/s",
+            "reference": f"DummyVecEnv of {n} ReefAUV-v0: {1.0 / vec['dummy']:,.0f} steps/s",
+            "ratio": ratio,
+            "goal": f">= {BATCHED_GOAL} ({'ok' if ratio >= BATCHED_GOAL else 'MISSED'})"
+            if key == "batched" else "",
+        })  # fmt: skip
+    for key, label in (("batched", ""), ("in_world", " (pybullet)")):
+        rows.append({
+            "name": f"ReefAUVVecEnv{label} N={n} step per env",
+            "value": vec[key] * 1e6, "unit": "us",
+            "reference": f"PyBullet floor {vec['floor'] * 1e6:.1f} us per env "
+            f"({n} bodies, 1 world)",
+            "ratio": vec[key] / vec["floor"], "goal": "",
+        })  # fmt: skip
 
     # --- large N against N = 20 ---------------------------------------------------------------
     for big in (100, 500):

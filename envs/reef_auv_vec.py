@@ -1,10 +1,13 @@
-"""``ReefAUVVecEnv``: N ``ReefAUV-v0`` episodes stepped together in one PyBullet world.
+"""``ReefAUVVecEnv``: N ``ReefAUV-v0`` episodes stepped together.
 
 An SB3 ``VecEnv`` with the same dynamics, observations, rewards, seeding and infos as N
 separate :class:`~reef_sb3.envs.reef_auv.ReefAUVEnv` in a ``DummyVecEnv`` (tested to 1e-6 m),
-at a fraction of the cost: one PyBullet client for all vehicles, the loads of every vehicle
-in one compiled call per physics step (:func:`~reef_sb3.envs.torpedo_loads.fleet_loads`), and the
-detector, observations and rewards of every vehicle in one compiled call per step
+at a fraction of the cost. By default (``engine="numba"``) the loads and PyBullet's
+rigid-body step, reproduced, of every vehicle and every physics step of a control step are
+one compiled call (:func:`~reef_sb3.envs.torpedo_loads.fleet_integrate`); with
+``engine="pybullet"`` the vehicles are bodies of one PyBullet world, their loads one
+compiled call per physics step (:func:`~reef_sb3.envs.torpedo_loads.fleet_loads`). The
+detector, observations and rewards of every vehicle are one compiled call per step
 (:func:`observe_fleet`), all through the kernels the single env uses.
 """
 
@@ -40,11 +43,18 @@ from reef_sb3.envs.reef_auv_task import (
     task_variation,
     validate_auv_context,
 )
-from reef_sb3.envs.torpedo import TorpedoFleet
+from reef_sb3.envs.torpedo import NumbaTorpedoFleet, TorpedoFleet
 from reef_sb3.envs.torpedo_loads import actuator_command
 from reef_sb3.tasks import Task, TaskSampler, resolve_tasks
 
-__all__ = ["ReefAUVVecEnv", "observe_fleet"]
+__all__ = ["ENGINES", "ReefAUVVecEnv", "observe_fleet"]
+
+ENGINES: tuple[str, ...] = ("numba", "pybullet")
+"""How :class:`ReefAUVVecEnv` integrates its vehicles: ``"numba"``, Bullet's rigid-body step
+reproduced in a compiled kernel for all vehicles at once
+(:class:`~reef_sb3.envs.torpedo.NumbaTorpedoFleet`), or ``"pybullet"``, one body per vehicle
+in one PyBullet world (:class:`~reef_sb3.envs.torpedo.TorpedoFleet`). The same trajectories
+to round-off."""
 
 
 @njit(cache=True)
@@ -113,7 +123,7 @@ def _lane_spacing(failure_distance: float) -> float:
 
 
 class ReefAUVVecEnv(VecEnv):
-    """``n_envs`` ``ReefAUV-v0`` episodes in one PyBullet world, as an SB3 ``VecEnv``.
+    """``n_envs`` ``ReefAUV-v0`` episodes stepped together, as an SB3 ``VecEnv``.
 
     Sub-env ``i`` behaves exactly like ``ReefAUVEnv(**env_kwargs)`` in a ``DummyVecEnv``:
     same dynamics, observations (``Box(43,)`` float32), rewards (the env's float64, where
@@ -125,8 +135,9 @@ class ReefAUVVecEnv(VecEnv):
     generator, ``gymnasium.utils.seeding.np_random(s)``, used in the same order). Stepping
     before the first :meth:`reset` raises ``gymnasium.error.ResetNeeded``.
 
-    Each vehicle is one body without collision shape (no contact), around its own start
-    point (:attr:`origins`, tens of metres apart); observations are relative to it.
+    Vehicles do not touch (with ``engine="pybullet"`` each is one body without collision
+    shape); each starts at its own point (:attr:`origins`, tens of metres apart) and
+    observations are relative to it.
 
     :param n_envs: number of sub-envs N (>= 1).
     :param tasks: where each sub-env's task comes from:
@@ -152,6 +163,11 @@ class ReefAUVVecEnv(VecEnv):
     :param current: ``current, organism_mask``: the context's two parts, instead of
         ``context``.
     :param render_mode: only ``None`` (use ``ReefAUV-v0`` to render).
+    :param engine: how the vehicles are integrated (:data:`ENGINES`): ``"numba"`` (default),
+        PyBullet's rigid-body step reproduced in one compiled call for all vehicles and
+        physics steps; ``"pybullet"``, one body per vehicle in one PyBullet world. Both
+        follow ``ReefAUV-v0``'s trajectories to round-off; ``"numba"`` is several times
+        faster.
     :param config: every field of :class:`~reef_sb3.envs.reef_auv_task.ReefAUVConfig`
         (``organisms_per_type``, ``detection_radius``, ``max_steps``, ``pyb_freq``,
         ``ctrl_freq``, ``thrust_fraction``, ``vehicle=TorpedoParams(...)``, ...), checked
@@ -176,6 +192,7 @@ class ReefAUVVecEnv(VecEnv):
         current: Sequence[float] = (0.0, 0.0, 0.0),
         organism_mask: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
         render_mode: str | None = None,
+        engine: str = "numba",
         **config: Any,
     ) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, int | np.integer) or n_envs <= 0:
@@ -185,6 +202,8 @@ class ReefAUVVecEnv(VecEnv):
             raise ValueError(
                 f"ReefAUVVecEnv does not render (render_mode={render_mode!r}); use ReefAUV-v0"
             )
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         cfg = ReefAUVConfig.from_kwargs(config, "ReefAUVVecEnv")
         self.config = cfg
         """The constants of every sub-env (:class:`~reef_sb3.envs.reef_auv_task.ReefAUVConfig`)."""
@@ -217,10 +236,20 @@ class ReefAUVVecEnv(VecEnv):
             np.float64
         )
         """(N, 2) world position of each sub-env's start [m]."""
-        self._client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
-        self.fleet = TorpedoFleet(
-            self._client, cfg.vehicle_params, self.pyb_freq, cfg.altitude, self.origins
-        )
+        self.engine = engine
+        """``"numba"`` or ``"pybullet"``: how the vehicles are integrated."""
+        self._client: BulletClient | None = None
+        self.fleet: NumbaTorpedoFleet | TorpedoFleet
+        if engine == "pybullet":
+            self._client = BulletClient(connection_mode=pybullet.DIRECT)
+            self.fleet = TorpedoFleet(
+                self._client, cfg.vehicle_params, self.pyb_freq, cfg.altitude, self.origins
+            )
+        else:
+            self.fleet = NumbaTorpedoFleet(
+                cfg.vehicle_params, self.pyb_freq, cfg.altitude, self.origins
+            )
+        self._closed = False
         # Actuator commands (shaft speed [rev/s], rudder angle [rad]) per action, as the
         # single env computes them.
         self._commands = np.array(
@@ -366,7 +395,7 @@ class ReefAUVVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         """Reset every sub-env (un-freezing frozen ones), with the seeds of :meth:`seed` and
         the options of :meth:`set_options` if given; return the (N, 43) observations."""
-        if self._client is None:
+        if self._closed:
             raise RuntimeError("reset() called on a closed ReefAUVVecEnv")
         self.fleet.wake()
         for i in range(self.num_envs):
@@ -383,7 +412,7 @@ class ReefAUVVecEnv(VecEnv):
         self._actions = self._check_actions(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._client is None:
+        if self._closed:
             raise RuntimeError("step() called on a closed ReefAUVVecEnv")
         if self._needs_reset:
             raise ResetNeeded("ReefAUVVecEnv.step_wait() called before reset(): call reset() first")
@@ -424,7 +453,8 @@ class ReefAUVVecEnv(VecEnv):
         return self.config.observation(self._obs), rewards, dones, infos
 
     def close(self) -> None:
-        """Release the PyBullet client (idempotent)."""
+        """Release the PyBullet client, if any (idempotent); the env cannot step again."""
+        self._closed = True
         if self._client is not None:
             self._client.disconnect()
             self._client._client = -1  # BulletClient.__del__ must not disconnect again
@@ -432,7 +462,7 @@ class ReefAUVVecEnv(VecEnv):
 
     @property
     def physics_client_id(self) -> int:
-        """The PyBullet client id, or -1 once closed."""
+        """The PyBullet client id with ``engine="pybullet"``, else (or once closed) -1."""
         return -1 if self._client is None else self._client._client
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:

@@ -1,7 +1,8 @@
-"""The torpedo AUV as PyBullet rigid bodies: one vehicle (:class:`TorpedoAUV`) or N in one
-world (:class:`TorpedoFleet`), each physics step applying the force and torque that the
-kernels of :mod:`reef_sb3.envs.torpedo_loads` compute (frames, loads and their sources are
-described there).
+"""The torpedo AUV as rigid bodies: one vehicle in a PyBullet world (:class:`TorpedoAUV`), N
+in one PyBullet world (:class:`TorpedoFleet`), or N integrated by compiled kernels that
+reproduce PyBullet's step (:class:`NumbaTorpedoFleet`). Each physics step applies the force
+and torque that the kernels of :mod:`reef_sb3.envs.torpedo_loads` compute (frames, loads and
+their sources are described there).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from reef_sb3.envs.torpedo_loads import (
     ACTUATOR_FIELDS,
     STATE_FIELDS,
     actuator_command,
+    fleet_integrate,
     fleet_loads,
     substep_loads,
     vehicle_constants,
@@ -69,6 +71,26 @@ def _create_body(
     return body
 
 
+def _start_state(
+    act: np.ndarray, position: Sequence[float], altitude: float, heading: float
+) -> np.ndarray:
+    """The rigid-body state row (:data:`STATE_FIELDS`, 13) of a vehicle placed level at
+    ``position`` (world x, y [m]) and ``altitude`` [m], heading ``heading`` [rad]
+    counter-clockwise from world +x, moving with the water: its velocity over ground is the
+    horizontal part of the current in ``act`` (world frame), with no rotation. In its state
+    vector ``act`` (13,), the actuators come to rest and the velocity history becomes that
+    velocity."""
+    velocity = (float(act[4]), float(act[5]), 0.0)
+    act[0:2] = 0.0
+    act[7:10] = velocity
+    act[10:13] = 0.0
+    return np.array([
+        float(position[0]), float(position[1]), float(altitude),
+        *pybullet.getQuaternionFromEuler((0.0, 0.0, float(heading))),
+        *velocity, 0.0, 0.0, 0.0,
+    ])  # fmt: skip
+
+
 def _place(
     client: BulletClient,
     body: int,
@@ -77,36 +99,19 @@ def _place(
     altitude: float,
     heading: float,
 ) -> None:
-    """Put ``body`` level at ``position`` (world x, y [m]) and ``altitude`` [m], heading
-    ``heading`` [rad] counter-clockwise from world +x, moving with the water: its velocity
-    over ground is the horizontal part of the current in ``act`` (world frame), with no
-    rotation. In its state vector ``act`` (13,), the actuators come to rest and the velocity
-    history becomes that velocity."""
-    velocity = (float(act[4]), float(act[5]), 0.0)
-    client.resetBasePositionAndOrientation(
-        body,
-        (float(position[0]), float(position[1]), float(altitude)),
-        pybullet.getQuaternionFromEuler((0.0, 0.0, float(heading))),
-    )
-    client.resetBaseVelocity(body, velocity, (0.0, 0.0, 0.0))
-    act[0:2] = 0.0
-    act[7:10] = velocity
-    act[10:13] = 0.0
+    """Put ``body`` where :func:`_start_state` places a vehicle (``act`` follows)."""
+    state = _start_state(act, position, altitude, heading).tolist()
+    client.resetBasePositionAndOrientation(body, state[:3], state[3:7])
+    client.resetBaseVelocity(body, state[7:10], state[10:13])
 
 
 def _carry_with_water(
-    cid: int,
-    body: int,
-    act: np.ndarray,
-    current: Sequence[float],
-    lin: Sequence[float],
-    ang: Sequence[float],
+    act: np.ndarray, current: Sequence[float], lin: Sequence[float]
 ) -> tuple[float, float, float]:
     """Change the water velocity in ``act`` (13,) to ``current`` (world frame [m/s]) between
-    two physics steps, carrying ``body`` (of PyBullet client ``cid``) with the water: its
-    velocity over ground ``lin`` (world [m/s]) and the velocity history in ``act`` change by
-    the current's change, its angular velocity ``ang`` (world [rad/s]) is kept; return the new
-    velocity over ground.
+    two physics steps, carrying the vehicle with the water: return its new velocity over
+    ground (world [m/s]), ``lin`` changed by the current's change, and change the velocity
+    history in ``act`` alike; its angular velocity is kept (the caller sets both).
 
     This is how a neutrally buoyant body meets a change of a spatially uniform flow: with the
     pressure gradient that accelerates the water (Froude-Krylov force, rho V dc/dt = m dc/dt
@@ -116,10 +121,8 @@ def _carry_with_water(
     cx, cy, cz = current
     old = act[4:10].tolist()
     dx, dy, dz = cx - old[0], cy - old[1], cz - old[2]
-    velocity = (lin[0] + dx, lin[1] + dy, lin[2] + dz)
-    pybullet.resetBaseVelocity(body, velocity, ang, physicsClientId=cid)
     act[4:10] = (cx, cy, cz, old[3] + dx, old[4] + dy, old[5] + dz)
-    return velocity
+    return lin[0] + dx, lin[1] + dy, lin[2] + dz
 
 
 class TorpedoAUV:
@@ -174,7 +177,8 @@ class TorpedoAUV:
         carrying the vehicle with the water (:func:`_carry_with_water`): its motion through
         the water goes on as before."""
         lin, ang = pybullet.getBaseVelocity(self.body, self._cid)
-        _carry_with_water(self._cid, self.body, self.actuators, current, lin, ang)
+        velocity = _carry_with_water(self.actuators, current, lin)
+        pybullet.resetBaseVelocity(self.body, velocity, ang, physicsClientId=self._cid)
 
     @property
     def current(self) -> tuple[float, float, float]:
@@ -333,9 +337,9 @@ class TorpedoFleet:
         physics steps, carrying it with the water as :meth:`TorpedoAUV.change_current` does;
         its row of :attr:`state` follows."""
         state = self.state[i]
-        velocities = state[7:13].tolist()
-        state[7:10] = _carry_with_water(
-            self._cid, self.bodies[i], self.actuators[i], current, velocities[:3], velocities[3:]
+        state[7:10] = _carry_with_water(self.actuators[i], current, state[7:10].tolist())
+        pybullet.resetBaseVelocity(
+            self.bodies[i], state[7:10].tolist(), state[10:13].tolist(), physicsClientId=self._cid
         )
 
     def read(self, index: np.ndarray) -> np.ndarray:
@@ -398,3 +402,74 @@ class TorpedoFleet:
                 apply_torque(body, -1, t, _WORLD, cid)
             step(cid)
         return self.read(index)
+
+
+class NumbaTorpedoFleet:
+    """N torpedo AUVs integrated by compiled kernels, without PyBullet: the interface and
+    the dynamics of :class:`TorpedoFleet`, at a fraction of its cost.
+
+    Each physics step applies the loads of :func:`~reef_sb3.envs.torpedo_loads._loads` and
+    the rigid-body step PyBullet would take (:func:`~reef_sb3.envs.rigid_body.base_step`,
+    Bullet's arithmetic reproduced); all vehicles and all physics steps of a control step are
+    one call (:func:`~reef_sb3.envs.torpedo_loads.fleet_integrate`). A vehicle follows the
+    trajectory of :class:`TorpedoAUV` in its own PyBullet world to round-off
+    (``tests/test_auv_vec_env.py``). Vehicles do not interact, so :attr:`origins` only set
+    where each starts.
+
+    :param params: vehicle parameters, SI units (the same for every vehicle).
+    :param pyb_freq: physics frequency [Hz].
+    :param altitude: depth-keeping set point, height of the CG above the seabed [m].
+    :param origins: (N, 2) world positions of the vehicles' start points [m].
+    """
+
+    def __init__(
+        self, params: TorpedoParams, pyb_freq: float, altitude: float, origins: np.ndarray
+    ) -> None:
+        self.params = params
+        self.dt = 1.0 / pyb_freq
+        self.altitude = float(altitude)
+        self.constants = vehicle_constants(params, pyb_freq, altitude)
+        self.origins = np.asarray(origins, dtype=np.float64)
+        n = len(self.origins)
+        self.actuators = np.zeros((n, len(ACTUATOR_FIELDS)))
+        """(N, 13) actuator, current and velocity-history states (:data:`ACTUATOR_FIELDS`)."""
+        self.state = np.zeros((n, len(STATE_FIELDS)))
+        """(N, 13) rigid-body states (:data:`STATE_FIELDS`), the vehicles' own (no copy)."""
+        self.state[:, :2] = self.origins
+        self.state[:, 2] = self.altitude
+        self.state[:, 6] = 1.0
+        self._mass = float(params.mass)
+        self._inertia = np.asarray(params.inertia, dtype=np.float64)
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    def reset(self, i: int, position_xy: Sequence[float], heading: float) -> None:
+        """Place vehicle ``i`` as :meth:`TorpedoFleet.reset` does."""
+        self.state[i] = _start_state(self.actuators[i], position_xy, self.altitude, heading)
+
+    def freeze(self, i: int) -> None:
+        """Stop vehicle ``i`` (zero velocities); it moves only when :meth:`advance` is given
+        its index, which costs a frozen vehicle nothing."""
+        self.state[i, 7:13] = 0.0
+
+    def wake(self) -> None:
+        """Nothing to do: a vehicle is simulated exactly when :meth:`advance` names it."""
+
+    def change_current(self, i: int, current: Sequence[float]) -> None:
+        """Change vehicle ``i``'s water velocity as :meth:`TorpedoFleet.change_current`."""
+        state = self.state[i]
+        state[7:10] = _carry_with_water(self.actuators[i], current, state[7:10].tolist())
+
+    def read(self, index: np.ndarray) -> np.ndarray:
+        """(M, 13) copy of the rigid-body states of the vehicles ``index`` (M,)."""
+        return self.state[index]
+
+    def advance(self, n_steps: int, index: np.ndarray) -> np.ndarray:
+        """Run ``n_steps`` physics steps of the vehicles ``index`` (M,) with their current
+        commands; return their (M, 13) states after the steps, in the order of ``index``."""
+        fleet_integrate(
+            self.constants, self.actuators, index, self.state, n_steps, self._mass,
+            self._inertia, self.dt,
+        )  # fmt: skip
+        return self.state[index]

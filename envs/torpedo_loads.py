@@ -40,6 +40,7 @@ import math
 import numpy as np
 from numba import njit
 
+from reef_sb3.envs.rigid_body import base_step
 from reef_sb3.envs.torpedo_params import TorpedoParams
 
 _GRAVITY = 9.81  # [m/s^2]
@@ -409,3 +410,35 @@ def fleet_loads(
         torque[j, 0] = f[3]
         torque[j, 1] = f[4]
         torque[j, 2] = f[5]
+
+
+@njit(cache=True)
+def fleet_integrate(
+    k: np.ndarray,
+    act: np.ndarray,
+    index: np.ndarray,
+    state: np.ndarray,
+    n_steps: int,
+    mass: float,
+    inertia: np.ndarray,
+    dt: float,
+) -> None:
+    """``n_steps`` physics steps of the vehicles ``index`` (M,) of a fleet in one call: each
+    step the loads of :func:`_loads` and Bullet's rigid-body step
+    (:func:`~reef_sb3.envs.rigid_body.base_step`), as PyBullet would apply them.
+
+    :param act: (N, 13) state vectors (:data:`ACTUATOR_FIELDS`) of the whole fleet; rows
+        ``index`` are advanced.
+    :param state: (N, 13) rigid-body states (:data:`STATE_FIELDS`) of the whole fleet; rows
+        ``index`` are advanced in place.
+    :param inertia: (3,) principal moments of inertia about the CG [kg m^2].
+    :raises ValueError: ``act`` or ``state`` does not have 13 columns.
+    """
+    if act.shape[1] != _N_ACT or state.shape[1] != _N_ACT:
+        raise ValueError("act and state must have the 13 columns of their fields")
+    i0, i1, i2 = inertia[0], inertia[1], inertia[2]
+    for j in range(index.shape[0]):
+        a, s = act[index[j]], state[index[j]]
+        for _ in range(n_steps):
+            f = _loads(k, a, s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12])
+            base_step(s, f[0], f[1], f[2], f[3], f[4], f[5], mass, i0, i1, i2, dt)

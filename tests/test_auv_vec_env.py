@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonito
 import reef_sb3
 from reef_sb3 import DDQN, ReefAUVVecEnv, VecContextObservation
 from reef_sb3.envs import ReefAUVEnv
+from reef_sb3.envs.reef_auv_vec import ENGINES
 from reef_sb3.envs.torpedo_loads import (
     ACTUATOR_FIELDS,
     fleet_loads,
@@ -64,6 +65,7 @@ def split_infos(infos: list[dict]) -> tuple[list[dict], list[np.ndarray | None]]
     return infos, terminal
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize(
     "source, env_kwargs",
     [
@@ -72,13 +74,13 @@ def split_infos(infos: list[dict]) -> tuple[list[dict], list[np.ndarray | None]]
         ("contexts", {"max_steps": 70, "normalize_observation": True}),
     ],
 )
-def test_eight_batched_vehicles_match_eight_single_envs(source, env_kwargs):
+def test_eight_batched_vehicles_match_eight_single_envs(source, env_kwargs, engine):
     if source == "contexts":
         ref = singles(env_kwargs, contexts=CONTEXTS)
-        vec = ReefAUVVecEnv(N, tasks=list(CONTEXTS), **env_kwargs)
+        vec = ReefAUVVecEnv(N, tasks=list(CONTEXTS), engine=engine, **env_kwargs)
     else:
         ref = singles(env_kwargs, tasks="reef_auv/train")
-        vec = ReefAUVVecEnv(N, tasks="reef_auv/train", **env_kwargs)
+        vec = ReefAUVVecEnv(N, tasks="reef_auv/train", engine=engine, **env_kwargs)
     ref.seed(123)
     vec.seed(123)
     np.testing.assert_array_equal(vec.reset(), ref.reset())
