@@ -10,7 +10,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
@@ -216,7 +216,7 @@ def test_lean_paths_are_taken_where_they_apply():
     assert parts.nets is not None and parts.fused is not None
     assert ReplaySampler.of(model.replay_buffer, 64) is not None
     assert MlpQ.from_q_net(make(as_dict=True).q_net) is None
-    assert ReplaySampler.of(make(n_steps=3).replay_buffer, 64) is None
+    assert ReplaySampler.of(make(n_steps=3).replay_buffer, 64) is not None
     sgd = make(policy_kwargs={"net_arch": [8], "optimizer_class": th.optim.SGD})
     assert FusedAdam.of(sgd.policy.optimizer) is None
 
@@ -433,3 +433,36 @@ def test_save_load_and_replay_buffer_round_trip(tmp_path):
         seed_global(call)
         ref.train(1, 64)
     assert_same_parameters(loaded, ref)
+
+
+@pytest.mark.parametrize(
+    "n_envs, n_steps, steps, full",
+    [(1, 3, 300, False), (2, 5, 300, True), (3, 4, 700, True), (1, 12, 700, True)],
+)
+def test_n_step_sampler_draws_the_batches_of_n_step_buffer_sample(n_envs, n_steps, steps, full):
+    """SB3's NStepReplayBuffer.sample, bitwise: n-step returns (n = 12: NumPy's pairwise sum),
+    bootstrap discounts, next observations and dones, across terminations, time-outs, the
+    pos - 1 row and, in a full buffer (500 rows shared by the envs), the wrap-around."""
+    model = make(n_envs=n_envs, n_steps=n_steps, gamma=0.93, buffer_size=500)
+    fill(model, steps=steps)
+    buffer = model.replay_buffer
+    assert type(buffer) is NStepReplayBuffer and buffer.full == full
+    rng = np.random.default_rng(n_steps)
+    buffer.rewards[:] = rng.normal(0.0, 10.0, buffer.rewards.shape).astype(np.float32)
+    sampler = ReplaySampler.of(buffer, 256)
+    for seed in range(10):
+        seed_global(seed)
+        obs, _, _, actions, returns, bootstrap = sampler.sample(gamma=model.gamma)
+        after_lean = global_draw()
+        seed_global(seed)
+        data = buffer.sample(256)
+        after_sb3 = global_draw()
+        assert after_lean == after_sb3  # the same draws from NumPy's global RNG
+        th.testing.assert_close(
+            obs, th.cat((data.observations, data.next_observations)), atol=0, rtol=0
+        )
+        th.testing.assert_close(actions, data.actions, atol=0, rtol=0)
+        th.testing.assert_close(returns, data.rewards, atol=0, rtol=0)
+        th.testing.assert_close(bootstrap, (1 - data.dones) * data.discounts, atol=0, rtol=0)
+    # the batches held shortened sums (a termination or time-out within n steps)
+    assert (data.discounts > model.gamma**n_steps + 1e-6).any() and data.dones.sum() > 0

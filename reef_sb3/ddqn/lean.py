@@ -15,9 +15,10 @@ These helpers do the same arithmetic with fewer dispatches and no host synchroni
 - :class:`FusedAdam`: one step of an existing ``torch.optim.Adam`` with the fused kernel,
   reading and writing the optimizer's own state (its ``state_dict`` format is unchanged; to
   rounding).
-- :class:`ReplaySampler`: ``ReplayBuffer.sample`` (the same random draws, the same batch,
-  bitwise) into preallocated arrays, with observations and next observations stacked in one
-  tensor.
+- :class:`ReplaySampler`: ``ReplayBuffer.sample`` and ``NStepReplayBuffer.sample`` (the same
+  random draws, the same batch, bitwise; n-step returns by the compiled gather of
+  :mod:`reef_sb3.ddqn.n_step`) into preallocated arrays, with observations and next
+  observations stacked in one tensor.
 - :class:`LeanQPolicy`: a mixin for SB3's DQN policies whose ``set_training_mode`` sets the
   modules' flags directly and whose ``predict`` takes a plain MLP's greedy action from its
   layers.
@@ -31,13 +32,15 @@ from __future__ import annotations
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 from torch.nn import functional as F
 from torch.optim import optimizer as optim_module
+
+from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
 
 __all__ = [
     "FusedAdam",
@@ -295,7 +298,8 @@ class FusedAdam:
 
 
 class ReplaySampler:
-    """``ReplayBuffer.sample(batch_size)`` into preallocated arrays, for a flat ``Box`` buffer.
+    """``ReplayBuffer.sample(batch_size)`` into preallocated arrays, for a flat ``Box`` buffer
+    (SB3's ``ReplayBuffer``, or its ``NStepReplayBuffer`` with n-step returns).
 
     Draws the same indices from NumPy's global RNG in the same order as SB3
     (``randint(0, upper, batch_size)``, then ``randint(0, n_envs, batch_size)``), so a seeded
@@ -324,14 +328,23 @@ class ReplaySampler:
         )
         self._sources: tuple[np.ndarray | None, ...] = (None,) * 6
         self._flat: tuple[np.ndarray, ...] = ()
+        self._n_step: tuple[np.ndarray, ...] | None = None
+        if isinstance(buffer, NStepReplayBuffer):
+            self._n_step = (
+                *discount_tables(buffer.gamma, buffer.n_steps),
+                np.empty((n, 1), dtype=buffer.rewards.dtype),  # the sampled dones
+                np.empty((n, 1), dtype=buffer.rewards.dtype),  # the bootstrap discounts
+            )
 
     @classmethod
     def of(cls, buffer: ReplayBuffer | None, batch_size: int) -> ReplaySampler | None:
-        """A sampler for ``buffer``, or ``None`` unless it is a plain SB3 ``ReplayBuffer``
-        (not a subclass such as the n-step or HER buffers) on the CPU, of 1-D observations,
-        without ``optimize_memory_usage``."""
+        """A sampler for ``buffer``, or ``None`` unless it is a plain SB3 ``ReplayBuffer`` or
+        ``NStepReplayBuffer`` (not a subclass, nor the HER buffers; ``n_steps`` at most
+        :data:`~reef_sb3.ddqn.n_step.MAX_N_STEPS`) on the CPU, of 1-D observations, without
+        ``optimize_memory_usage``."""
         if (
-            type(buffer) is not ReplayBuffer
+            type(buffer) not in (ReplayBuffer, NStepReplayBuffer)
+            or getattr(buffer, "n_steps", 1) > MAX_N_STEPS
             or buffer.optimize_memory_usage
             or th.device(buffer.device).type != "cpu"
         ):
@@ -388,6 +401,8 @@ class ReplaySampler:
         """
         buf, n = self.buffer, self.batch_size
         upper = buf.buffer_size if buf.full else buf.pos
+        if self._n_step is not None:
+            return self._sample_n_step(np.random.randint(0, upper, size=n))  # noqa: NPY002
         flat = np.random.randint(0, upper, size=n)  # noqa: NPY002  (SB3's global RNG)
         if buf.n_envs > 1:  # (with one env, SB3's randint(0, 1) draws nothing from the RNG)
             flat = flat * buf.n_envs + np.random.randint(0, high=buf.n_envs, size=(n,))  # noqa: NPY002
@@ -403,6 +418,22 @@ class ReplaySampler:
         np.multiply(self._bootstrap, self._timeouts, out=self._bootstrap)
         np.subtract(1, self._bootstrap, out=self._bootstrap)
         np.multiply(self._bootstrap, gamma, out=self._bootstrap)
+        return self._tensors
+
+    def _sample_n_step(self, rows: np.ndarray) -> tuple[th.Tensor, ...]:
+        """The n-step batch of ``NStepReplayBuffer._get_samples(rows)``: ``rewards`` are the
+        n-step returns and ``bootstrap = (1 - done) * gamma^m`` (``m`` steps summed)."""
+        buf = self.buffer
+        cols = np.random.randint(0, buf.n_envs, size=rows.shape)  # noqa: NPY002  (as SB3)
+        reward_discounts, bootstrap_discounts, dones, discounts = self._n_step  # type: ignore[misc]
+        n_step_gather(
+            rows, cols, (buf.pos - 1) % buf.buffer_size, buf.observations, buf.next_observations,
+            buf.actions, buf.rewards, buf.dones, buf.timeouts, reward_discounts,
+            bootstrap_discounts, *self._obs_halves, self._actions, self._rewards, dones, discounts,
+        )  # fmt: skip
+        # SB3's target: rewards + (1 - dones) * discounts * Q'
+        np.subtract(1, dones, out=self._bootstrap)
+        np.multiply(self._bootstrap, discounts, out=self._bootstrap)
         return self._tensors
 
 

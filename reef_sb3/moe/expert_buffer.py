@@ -16,6 +16,8 @@ from stable_baselines3.common.type_aliases import (
 )
 from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
 
+from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
+
 try:
     import psutil
 except ImportError:  # as SB3: no memory check without psutil
@@ -95,6 +97,7 @@ class ExpertReplayBuffer(ReplayBuffer):
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
         self._storage_dtype = storage
+        self._discount_tables: tuple[Any, ...] | None = None
         if storage is not None:
             shape = (self.buffer_size, self.n_envs, *self.obs_shape)
             self.observations = np.zeros(shape, dtype=storage)
@@ -212,7 +215,11 @@ class ExpertReplayBuffer(ReplayBuffer):
     def _n_step_samples(
         self, batch_inds: np.ndarray, env: VecNormalize | None
     ) -> ReplayBufferSamples:
-        """SB3's ``NStepReplayBuffer._get_samples`` with one env index per expert row."""
+        """SB3's ``NStepReplayBuffer._get_samples`` with one env index per expert row: by the
+        compiled gather of :mod:`reef_sb3.ddqn.n_step` (bitwise SB3's arithmetic) unless a
+        ``VecNormalize`` normalises the rewards before they are summed."""
+        if env is None and self.n_steps <= MAX_N_STEPS:
+            return self._gathered_n_step_samples(batch_inds)
         column = np.arange(self.n_experts)[:, None]
         # The transition at pos - 1 ends the data: count it as truncated while sampling, so no
         # n-step sum runs on into the oldest transitions (SB3 does the same).
@@ -255,6 +262,34 @@ class ExpertReplayBuffer(ReplayBuffer):
             discounts=self.to_torch(target_q_discounts, copy=False),
         )
 
+    def _gathered_n_step_samples(self, batch_inds: np.ndarray) -> ReplayBufferSamples:
+        """:meth:`_n_step_samples` without ``VecNormalize``, in one compiled call."""
+        n, batch = batch_inds.shape
+        rows = np.ascontiguousarray(batch_inds, dtype=np.int64).reshape(-1)
+        cols = np.repeat(np.arange(n, dtype=np.int64), batch)
+        tables = self._discount_tables
+        if tables is None or tables[0] != (self.gamma, self.n_steps):
+            tables = self._discount_tables = ((self.gamma, self.n_steps), *discount_tables(
+                self.gamma, self.n_steps
+            ))  # fmt: skip
+        obs_dtype = (
+            self.observations.dtype if self._storage_dtype is None else self.observation_space.dtype
+        )
+        dim = self.observations.shape[2:]
+        obs = np.empty((n * batch, *dim), dtype=obs_dtype)
+        next_obs = np.empty_like(obs)
+        actions = np.empty((n * batch, *self.actions.shape[2:]), dtype=self.actions.dtype)
+        returns, dones, discounts = (np.empty((n * batch, 1), dtype=np.float32) for _ in range(3))
+        n_step_gather(
+            rows, cols, (self.pos - 1) % self.buffer_size, self.observations,
+            self.next_observations, self.actions, self.rewards, self.dones, self.timeouts,
+            tables[1], tables[2], obs, next_obs, actions, returns, dones, discounts,
+        )  # fmt: skip
+        data = (obs, actions, next_obs, dones, returns, discounts)
+        return ReplayBufferSamples(
+            *(self.to_torch(x.reshape(n, batch, *x.shape[1:]), copy=False) for x in data)
+        )
+
     _ARRAYS: ClassVar[tuple[str, ...]] = (
         "observations", "next_observations", "actions", "rewards", "dones", "timeouts",
     )  # fmt: skip
@@ -276,6 +311,7 @@ class ExpertReplayBuffer(ReplayBuffer):
         """Unpickle, padding the rows of a buffer that was not full back to ``buffer_size``."""
         self.__dict__.update(state)
         self.__dict__.setdefault("_storage_dtype", None)  # a buffer pickled before the option
+        self.__dict__.setdefault("_discount_tables", None)
         for key in self._ARRAYS:
             array = getattr(self, key, None)
             if isinstance(array, np.ndarray) and array.shape[0] != self.buffer_size:
