@@ -4,8 +4,8 @@ Each part prints its figures as ratios against a reference run in the same proce
 machines are shared and noisy; an absolute figure alone proves little):
 
 * ``physics``  -- ``bench/speed_physics.py``: the single ``ReefAUV-v0`` step against its PyBullet
-  floor, and ``ReefAUVVecEnv`` (N vehicles in one PyBullet world) against N ``ReefAUV-v0`` in a
-  ``DummyVecEnv``;
+  floor, and ``ReefAUVVecEnv`` (N vehicles stepped together, by the compiled kernel or in one
+  PyBullet world) against N ``ReefAUV-v0`` in a ``DummyVecEnv``;
 * ``learner``  -- ``bench/speed_learner.py``: the lean ``reef_sb3.DDQN`` against SB3's ``DQN``
   at the same update-to-data ratio;
 * ``eval``     -- ``bench/speed_eval.py``: the batched ``MultiTaskEvaluator`` against one

@@ -13,7 +13,7 @@ played two ways:
   one cached one-env ``DummyVecEnv`` per task, seeded with the evaluation seed, and SB3's
   ``evaluate_policy`` playing the task's episodes one after the other;
 * **new** -- :class:`reef_sb3.evaluation.MultiTaskEvaluator` (default batch: every episode of
-  the protocol at once, all vehicles in one PyBullet world, one ``predict`` per step).
+  the protocol at once, all vehicles in one ``ReefAUVVecEnv``, one ``predict`` per step).
 
 Both are timed per evaluation with their envs already built (an evaluator builds them once
 per run and keeps them); the new path's first evaluation, which builds its vectorised env, is

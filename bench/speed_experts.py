@@ -4,7 +4,7 @@ Old path (today's ``train_experts``): one SB3 learner per task, each ``learn`` o
 ``Monitor(ContextObservation(gym.make(env_id, context=c)))``, one after the other. Sequential
 learners run one at a time, so their aggregate env steps/s is that of one learner; it is
 measured on a few of the N experts. New path: :class:`reef_sb3.moe.BatchedExperts` with all N
-experts on one vectorised env (``make_task_vec_env``: the AUVs in one PyBullet world), one
+experts on one vectorised env (``make_task_vec_env``: the AUVs in one ``ReefAUVVecEnv``), one
 batched forward pass to act and one batched update for all.
 
 Both use the paper's expert settings (batch 64, ``train_freq`` 4, one gradient step per

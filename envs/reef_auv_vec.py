@@ -154,8 +154,8 @@ class ReefAUVVecEnv(VecEnv):
     :param seed: sub-env ``i`` is seeded with ``seed + i`` at the first :meth:`reset`.
     :param auto_reset: ``True`` (SB3's convention): a sub-env whose episode ends is reset at
         once; its last observation is ``info["terminal_observation"]``. ``False``: it is
-        frozen instead: no longer simulated (no state reads, no loads, its body asleep), it
-        returns its final observation, reward 0, ``done`` True and its final info with
+        frozen instead: no longer simulated (no loads, no integration; with PyBullet its body
+        sleeps), it returns its final observation, reward 0, ``done`` True and its final info with
         ``"frozen": True`` until the next :meth:`reset`, so finished episodes cost nothing
         (batched evaluation). The step an episode ends still carries
         ``terminal_observation``. SB3's ``VecMonitor`` would count every frozen step as an

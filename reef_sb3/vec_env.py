@@ -1,8 +1,8 @@
 """Vectorised envs with one fixed task per sub-env, and per-sub-env seeding.
 
 - :func:`make_task_vec_env` -- one sub-env per task, episode-monitored, context-wrapped;
-  ``ReefAUV-v0`` gets the batched :class:`reef_sb3.ReefAUVVecEnv` (all vehicles in one
-  PyBullet world), every other env id a ``DummyVecEnv`` of single envs.
+  ``ReefAUV-v0`` gets the batched :class:`reef_sb3.ReefAUVVecEnv` (all vehicles stepped
+  together), every other env id a ``DummyVecEnv`` of single envs.
 - :func:`seed_each` -- seed sub-env ``i`` with ``seeds[i]`` at the next ``reset()``.
 - :class:`ExactVecMonitor` -- SB3's ``VecMonitor`` with ``Monitor``'s arithmetic.
 

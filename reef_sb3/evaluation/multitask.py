@@ -145,9 +145,9 @@ class MultiTaskEvaluator:
     batch_size)`` sub-envs in all) until :meth:`close`.
 
     The eval envs: for ``ReefAUV-v0`` with ``wrapper`` :class:`ContextObservation` (or None)
-    and no ``render_mode``, :func:`reef_sb3.vec_env.make_task_vec_env`, a batch's vehicles in
-    one PyBullet world (``ReefAUVVecEnv``, ``auto_reset=False``: finished episodes are frozen
-    and nearly free); otherwise a :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`
+    and no ``render_mode``, :func:`reef_sb3.vec_env.make_task_vec_env`, a batch's vehicles
+    stepped together (``ReefAUVVecEnv``, ``auto_reset=False``: finished episodes are frozen
+    and free); otherwise a :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`
     of :meth:`make_env`, ``Monitor(wrapper(gym.make(env_id, context=task.context,
     **env_kwargs), **wrapper_kwargs))``.
     Returns and lengths are ``info["episode"]`` of SB3's ``Monitor`` (or of

@@ -5,8 +5,8 @@ DQN-family expert per task, as N separate SB3 ``DDQN`` (or ``DQN``) models would
 hyperparameters and semantics, but in one process and in lock-step:
 
 - **one env per expert** in one ``VecEnv``: sub-env ``i`` runs task ``i`` (for example
-  :func:`reef_sb3.vec_env.make_task_vec_env`, which steps all ``ReefAUV-v0`` vehicles in one
-  PyBullet world);
+  :func:`reef_sb3.vec_env.make_task_vec_env`, which steps all ``ReefAUV-v0`` vehicles
+  together in a ``ReefAUVVecEnv``);
 - **one batched forward pass to act**: every expert's Q-network is evaluated on its own
   sub-env's observation at once, then each expert is epsilon-greedy with its own draw;
 - **one batched gradient step** for all N experts: their parameters are stacked
