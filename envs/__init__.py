@@ -16,6 +16,7 @@ _EXPORTS: dict[str, str] = {
     "validate_auv_context": "reef_sb3.envs.reef_auv",
     "TorpedoAUV": "reef_sb3.envs.torpedo",
     "TorpedoFleet": "reef_sb3.envs.torpedo",
+    "NumbaTorpedoFleet": "reef_sb3.envs.torpedo",
     "TorpedoParams": "reef_sb3.envs.torpedo_params",
     "ReefGridEnv": "reef_sb3.envs.reef_grid",
 }

@@ -272,12 +272,18 @@ def test_get_attr_set_attr_env_method_and_close():
         vec.set_attr("max_steps", 5)
     with pytest.raises(ValueError, match="exceeds"):
         vec.set_attr("context", [9.0, 0, 0, 1, 0, 0, 0])
-    client = vec.physics_client_id
+    assert vec.physics_client_id == -1  # the compiled engine needs no PyBullet client
     vec.close()
     vec.close()  # idempotent
-    assert not pybullet.isConnected(physicsClientId=client) and vec.physics_client_id == -1
     with pytest.raises(RuntimeError, match="closed"):
         vec.reset()
+    in_world = ReefAUVVecEnv(2, engine="pybullet")
+    client = in_world.physics_client_id
+    assert pybullet.isConnected(physicsClientId=client)
+    in_world.close()
+    assert not pybullet.isConnected(physicsClientId=client) and in_world.physics_client_id == -1
+    with pytest.raises(RuntimeError, match="closed"):
+        in_world.step(np.zeros(2, dtype=np.int64))
 
 
 @pytest.mark.parametrize(
@@ -311,6 +317,7 @@ def test_get_attr_set_attr_env_method_and_close():
         ({"n_envs": 2, "max_step": 10}, TypeError, "unknown argument.*max_steps"),
         ({"n_envs": 2, "pyb_freq": 25}, ValueError, "multiple of ctrl_freq"),
         ({"n_envs": 2, "render_mode": "rgb_array"}, ValueError, "does not render"),
+        ({"n_envs": 2, "engine": "bullet"}, ValueError, r"engine must be one of \('numba'"),
     ],
 )
 def test_bad_input_is_rejected_with_a_clear_error(kwargs, error, message):
