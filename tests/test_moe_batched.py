@@ -55,6 +55,49 @@ def reference_update(model: DQN, data: Any, double: bool) -> None:
     model.policy.optimizer.step()
 
 
+class AutogradReLU(th.nn.ReLU):
+    """ReLU under another class: ``BatchedExperts.gradient_step`` then takes autograd's path."""
+
+
+@pytest.mark.parametrize(("algo", "n_steps"), [(DDQN, 3), (DQN, 1)])
+def test_written_out_backward_is_bitwise_autograds(algo, n_steps):
+    """The ReLU update's hand-written backward against autograd on the same batches: equal
+    losses, parameters and Adam moments after 25 updates (target copies, clipping)."""
+    hyper = {"buffer_size": 300, "batch_size": 24, "n_steps": n_steps, "gamma": 0.9,
+             "target_update_interval": 7, "max_grad_norm": 0.3, "seed": 3,
+             "policy_kwargs": {"net_arch": [16, 8]}}  # fmt: skip
+    lean, ref = (
+        silent(BatchedExperts("MlpPolicy", grid_env(), TASKS, expert_algo=algo, **hyper))
+        for _ in range(2)
+    )
+    ref.q_net.activation = AutogradReLU()
+    ref.q_net_target.activation = AutogradReLU()
+    rng = np.random.default_rng(1)
+    n, dim = lean.n_experts, lean.observation_space.shape[0]
+    for _ in range(400):  # more than a buffer: wrap-around
+        obs, next_obs = (rng.integers(0, 2, size=(n, dim)).astype(np.float32) for _ in range(2))
+        actions, rewards = rng.integers(3, size=n), rng.normal(size=n).astype(np.float32)
+        dones = rng.random(n) < 0.1
+        infos = [{"TimeLimit.truncated": bool(d and rng.random() < 0.5)} for d in dones]
+        for model in (lean, ref):
+            model.replay_buffer.add(obs, next_obs, actions, rewards, dones, infos)
+    for step in range(25):
+        data = lean.replay_buffer._get_samples(rng.integers(300, size=(n, 24)))
+        assert th.equal(lean.gradient_step(data), ref.gradient_step(data)), step
+        lean._on_step()
+        ref._on_step()
+    for model in (lean, ref):
+        assert all(p.grad is not None for p in model.q_net.stacked_parameters())
+    states = lean.policy.optimizer.state, ref.policy.optimizer.state
+    pairs = zip(lean.q_net.stacked_parameters(), ref.q_net.stacked_parameters(), strict=True)
+    for p, q in pairs:
+        assert th.equal(p, q) and th.equal(p.grad, q.grad)
+        assert th.equal(states[0][p]["exp_avg_sq"], states[1][q]["exp_avg_sq"])
+    targets = lean.q_net_target.stacked_parameters(), ref.q_net_target.stacked_parameters()
+    for p, q in zip(*targets, strict=True):
+        assert th.equal(p, q)
+
+
 @pytest.mark.parametrize(("algo", "n_steps"), [(DDQN, 3), (DQN, 1)])
 def test_batched_updates_equal_separate_updates_on_the_same_batches(algo, n_steps):
     n, size, batch, k_updates = len(TASKS), 120, 16, 12

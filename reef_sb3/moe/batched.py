@@ -610,16 +610,67 @@ class BatchedExperts(OffPolicyAlgorithm):
         """One update of every expert on its own (batch,) rows of ``replay_data`` (N, batch):
         Huber loss against :meth:`td_target`, backward, per-expert gradient clipping, Adam.
 
+        For ReLU networks (SB3's default) the backward pass is written out
+        (:meth:`_relu_gradients`): the kernels autograd runs, without building its graph, so
+        the gradients are bitwise autograd's; other activations use autograd.
+
         :return: (N,) the experts' losses (detached).
         """
         target = self.td_target(replay_data)
-        current = th.gather(self.q_net(replay_data.observations), 2, replay_data.actions.long())
-        losses = F.smooth_l1_loss(current, target, reduction="none").mean(dim=(1, 2))
-        self.policy.optimizer.zero_grad()
-        losses.sum().backward()  # the experts share no parameters: each gets its own gradient
-        clip_grad_norm_per_expert(self.q_net.stacked_parameters(), self.max_grad_norm)
+        actions = replay_data.actions.long()
+        params = self.q_net.stacked_parameters()
+        if type(self.q_net.activation) is th.nn.ReLU:
+            losses, grads = self._relu_gradients(replay_data.observations, actions, target)
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad
+        else:
+            current = th.gather(self.q_net(replay_data.observations), 2, actions)
+            losses = F.smooth_l1_loss(current, target, reduction="none").mean(dim=(1, 2))
+            self.policy.optimizer.zero_grad()
+            losses.sum().backward()  # the experts share no parameters: each its own gradient
+            losses = losses.detach()
+        clip_grad_norm_per_expert(params, self.max_grad_norm)
         self.policy.optimizer.step()
-        return losses.detach()
+        return losses
+
+    @th.no_grad()
+    def _relu_gradients(
+        self, obs: th.Tensor, actions: th.Tensor, target: th.Tensor
+    ) -> tuple[th.Tensor, list[th.Tensor]]:
+        """The experts' Huber losses (N,) on ``obs`` (N, batch, d), ``actions`` (N, batch, 1)
+        and ``target`` (N, batch, 1), and the gradients of their sum with respect to
+        :meth:`StackedQNetwork.stacked_parameters`, as autograd computes them: the forward
+        pass keeping each layer's output, then, from the loss back, ``mean``'s and
+        ``smooth_l1_loss``'s backward, ``gather``'s (a scatter-add into zeros), and for each
+        ``baddbmm`` layer its bias (sum over the batch), weight (``x^T g``) and input
+        (``g W^T``, through ReLU's ``threshold_backward`` on its output) gradients."""
+        layers = self.q_net._layers
+        last = len(layers) - 1
+        outputs = [obs]
+        x = obs
+        for j, (weight, bias) in enumerate(layers):
+            x = th.baddbmm(bias, x, weight)
+            if j < last:
+                x = th.relu(x)
+            outputs.append(x)
+        current = th.gather(x, 2, actions)
+        losses = F.smooth_l1_loss(current, target, reduction="none").mean(dim=(1, 2))
+        n = current.shape[0]
+        grad_loss = th.ones(n, dtype=current.dtype).view(n, 1, 1).expand(current.shape)
+        grad_loss = grad_loss / (current.shape[1] * current.shape[2])
+        grad = th.zeros_like(x).scatter_add_(
+            2, actions, th.ops.aten.smooth_l1_loss_backward(grad_loss, current, target, 0, 1.0)
+        )
+        grads: list[th.Tensor] = []
+        for j in range(last, -1, -1):
+            weight, _ = layers[j]
+            grads += [grad.sum(1, keepdim=True), outputs[j].transpose(1, 2).bmm(grad)]
+            if j:
+                grad = th.ops.aten.threshold_backward(
+                    grad.bmm(weight.transpose(1, 2)), outputs[j], 0
+                )
+        grads.reverse()  # W0, b0, W1, b1, ...
+        return losses, grads
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """``gradient_steps`` batched updates of all experts (``DQN.train`` for each)."""
