@@ -14,7 +14,9 @@ hyperparameters and semantics, but in one process and in lock-step:
   ``torch.baddbmm``; the loss is the sum of the N experts' Huber losses, so each expert gets
   exactly its own gradient; each expert's gradient norm is clipped to ``max_grad_norm`` on its
   own (SB3's ``clip_grad_norm_`` per expert); one ``torch.optim.Adam`` over the stacked
-  tensors is N Adams (Adam is element-wise and the experts step together). On one CPU thread
+  tensors is N Adams (Adam is element-wise and the experts step together). For ReLU networks
+  the backward pass is written out (autograd's kernels without its graph: bitwise autograd's
+  gradients, :meth:`BatchedExperts._relu_gradients`). On one CPU thread
   this takes 4.2 ms for 20 × (50 → 128 → 128 → 5) MLPs at batch 64, against 5.9 ms with
   ``torch.func`` (``stack_module_state`` + ``functional_call`` + ``vmap``) and 22.8 ms for
   20 separate SB3 updates (``bench/speed_experts.py``); fused Adam is 1.2× foreach Adam;
