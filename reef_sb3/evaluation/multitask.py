@@ -60,9 +60,9 @@ ENV_SETTINGS: tuple[str, str, str] = ("env_kwargs", "wrapper", "wrapper_kwargs")
 
 BATCHED_BATCH_SIZE = 256
 """Default ``batch_size`` with the batched ``ReefAUV-v0`` env: measured on the paper's protocol
-(37 tasks x 25 episodes), 111 to 370 vehicles per PyBullet world evaluate equally fast, all
-925 in one world about 1.7x slower (a world steps slower per vehicle as it grows, sleeping
-vehicles included)."""
+(37 tasks x 25 episodes, a policy that circles until the step limit), 256 vehicles at a time
+evaluate 1.3x faster than all 925 at once (frozen sub-envs still return an info each step;
+with the former PyBullet engine, 111 to 370 evaluated equally fast and 925 1.7x slower)."""
 
 
 def tag_name(task_name: str) -> str:
