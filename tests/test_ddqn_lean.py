@@ -246,6 +246,18 @@ def test_overridden_target_and_sgd_use_the_plain_path():
         assert_same_parameters(lean, ref)
 
 
+def assert_same_batch(lean: tuple[th.Tensor, ...], data: Any, bootstrap: th.Tensor) -> None:
+    """A ``ReplaySampler`` batch equals SB3's samples ``data``, bitwise (``bootstrap``: the
+    factor of Q(s', .) SB3's target applies)."""
+    obs, _, _, actions, rewards, lean_bootstrap = lean
+    th.testing.assert_close(
+        obs, th.cat((data.observations, data.next_observations)), atol=0, rtol=0
+    )
+    th.testing.assert_close(actions, data.actions, atol=0, rtol=0)
+    th.testing.assert_close(rewards, data.rewards, atol=0, rtol=0)
+    th.testing.assert_close(lean_bootstrap, bootstrap, atol=0, rtol=0)
+
+
 @pytest.mark.parametrize("n_envs", [1, 2])
 def test_sampler_draws_the_batches_of_replay_buffer_sample(n_envs):
     model = make(n_envs=n_envs)
@@ -253,18 +265,12 @@ def test_sampler_draws_the_batches_of_replay_buffer_sample(n_envs):
     buffer = model.replay_buffer
     sampler = ReplaySampler.of(buffer, 32)
     seed_global(5)
-    obs, _, _, actions, rewards, bootstrap = sampler.sample(gamma=0.9)
+    lean = sampler.sample(gamma=0.9)
     after_lean = global_draw()
     seed_global(5)
     data = ReplayBuffer.sample(buffer, 32)
-    after_sb3 = global_draw()
-    assert after_lean == after_sb3  # the same draws from NumPy's global RNG
-    th.testing.assert_close(
-        obs, th.cat((data.observations, data.next_observations)), atol=0, rtol=0
-    )
-    th.testing.assert_close(actions, data.actions, atol=0, rtol=0)
-    th.testing.assert_close(rewards, data.rewards, atol=0, rtol=0)
-    th.testing.assert_close(bootstrap, (1 - data.dones) * 0.9, atol=0, rtol=0)
+    assert after_lean == global_draw()  # the same draws from NumPy's global RNG
+    assert_same_batch(lean, data, (1 - data.dones) * 0.9)
     assert data.dones.sum() > 0  # terminations were sampled
 
 
@@ -452,17 +458,11 @@ def test_n_step_sampler_draws_the_batches_of_n_step_buffer_sample(n_envs, n_step
     sampler = ReplaySampler.of(buffer, 256)
     for seed in range(10):
         seed_global(seed)
-        obs, _, _, actions, returns, bootstrap = sampler.sample(gamma=model.gamma)
+        lean = sampler.sample(gamma=model.gamma)
         after_lean = global_draw()
         seed_global(seed)
         data = buffer.sample(256)
-        after_sb3 = global_draw()
-        assert after_lean == after_sb3  # the same draws from NumPy's global RNG
-        th.testing.assert_close(
-            obs, th.cat((data.observations, data.next_observations)), atol=0, rtol=0
-        )
-        th.testing.assert_close(actions, data.actions, atol=0, rtol=0)
-        th.testing.assert_close(returns, data.rewards, atol=0, rtol=0)
-        th.testing.assert_close(bootstrap, (1 - data.dones) * data.discounts, atol=0, rtol=0)
+        assert after_lean == global_draw()  # the same draws from NumPy's global RNG
+        assert_same_batch(lean, data, (1 - data.dones) * data.discounts)
     # the batches held shortened sums (a termination or time-out within n steps)
     assert (data.discounts > model.gamma**n_steps + 1e-6).any() and data.dones.sum() > 0
