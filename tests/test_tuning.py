@@ -176,7 +176,9 @@ def test_a_study_stores_train_and_test_iqm_and_writes_a_trainable_best_config(
 def test_two_processes_share_a_study_and_the_killed_ones_trial_is_retried(
     tmp_path, monkeypatch, capsys
 ):
-    config = write_config(tmp_path, "ddqn", n_timesteps=TRIAL_STEPS)
+    # Trials long enough (a few seconds even with the lean learner on a fast machine) that a
+    # half-done trial of the first process is seen before the second has run out of trials.
+    config = write_config(tmp_path, "ddqn", n_timesteps=4 * TRIAL_STEPS)
     # The study and its config trial first: with SQLite two processes may both take a queued
     # trial (Optuna's FAQ: no SELECT ... FOR UPDATE), so none is queued when they start.
     assert tune(tmp_path, monkeypatch, *tune_args(config, "ddqn", "--n-trials", "1")) == 0
