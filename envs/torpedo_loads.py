@@ -99,6 +99,7 @@ STATE_FIELDS: tuple[str, ...] = (
     *("wx", "wy", "wz"),  # angular velocity, world frame [rad/s]
 )
 """Layout of a vehicle's rigid-body state row (float64, 13), as PyBullet reports it."""
+_N_STATE = len(STATE_FIELDS)
 
 
 def vehicle_constants(params: TorpedoParams, pyb_freq: float, altitude: float) -> np.ndarray:
@@ -434,7 +435,7 @@ def fleet_integrate(
     :param inertia: (3,) principal moments of inertia about the CG [kg m^2].
     :raises ValueError: ``act`` or ``state`` does not have 13 columns.
     """
-    if act.shape[1] != _N_ACT or state.shape[1] != _N_ACT:
+    if act.shape[1] != _N_ACT or state.shape[1] != _N_STATE:
         raise ValueError("act and state must have the 13 columns of their fields")
     i0, i1, i2 = inertia[0], inertia[1], inertia[2]
     for j in range(index.shape[0]):

@@ -97,7 +97,6 @@ class ExpertReplayBuffer(ReplayBuffer):
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
         self._storage_dtype = storage
-        self._discount_tables: tuple[Any, ...] | None = None
         if storage is not None:
             shape = (self.buffer_size, self.n_envs, *self.obs_shape)
             self.observations = np.zeros(shape, dtype=storage)
@@ -267,11 +266,7 @@ class ExpertReplayBuffer(ReplayBuffer):
         n, batch = batch_inds.shape
         rows = np.ascontiguousarray(batch_inds, dtype=np.int64).reshape(-1)
         cols = np.repeat(np.arange(n, dtype=np.int64), batch)
-        tables = self._discount_tables
-        if tables is None or tables[0] != (self.gamma, self.n_steps):
-            tables = self._discount_tables = ((self.gamma, self.n_steps), *discount_tables(
-                self.gamma, self.n_steps
-            ))  # fmt: skip
+        reward_discounts, bootstrap_discounts = discount_tables(self.gamma, self.n_steps)
         obs_dtype = (
             self.observations.dtype if self._storage_dtype is None else self.observation_space.dtype
         )
@@ -283,7 +278,8 @@ class ExpertReplayBuffer(ReplayBuffer):
         n_step_gather(
             rows, cols, (self.pos - 1) % self.buffer_size, self.observations,
             self.next_observations, self.actions, self.rewards, self.dones, self.timeouts,
-            tables[1], tables[2], obs, next_obs, actions, returns, dones, discounts,
+            reward_discounts, bootstrap_discounts, obs, next_obs, actions, returns, dones,
+            discounts,
         )  # fmt: skip
         data = (obs, actions, next_obs, dones, returns, discounts)
         return ReplayBufferSamples(
@@ -311,7 +307,6 @@ class ExpertReplayBuffer(ReplayBuffer):
         """Unpickle, padding the rows of a buffer that was not full back to ``buffer_size``."""
         self.__dict__.update(state)
         self.__dict__.setdefault("_storage_dtype", None)  # a buffer pickled before the option
-        self.__dict__.setdefault("_discount_tables", None)
         for key in self._ARRAYS:
             array = getattr(self, key, None)
             if isinstance(array, np.ndarray) and array.shape[0] != self.buffer_size:
