@@ -21,11 +21,11 @@ import numpy as np
 import pybullet
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
-from gymnasium.utils import seeding
 from numba import njit
 from pybullet_utils.bullet_client import BulletClient
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from reef_sb3.envs.batched import BatchedVecEnv, check_n_envs, checked, per_env_tasks
 from reef_sb3.envs.currents import CurrentProcess, CurrentVariation, start_current_process
 from reef_sb3.envs.organisms import TYPE_NAMES, OrganismFields
 from reef_sb3.envs.reef_auv_task import (
@@ -122,7 +122,7 @@ def _lane_spacing(failure_distance: float) -> float:
     return float(2 ** max(5, math.ceil(math.log2(2.0 * (failure_distance + 10.0)))))
 
 
-class ReefAUVVecEnv(VecEnv):
+class ReefAUVVecEnv(BatchedVecEnv):
     """``n_envs`` ``ReefAUV-v0`` episodes stepped together, as an SB3 ``VecEnv``.
 
     Sub-env ``i`` behaves exactly like ``ReefAUVEnv(**env_kwargs)`` in a ``DummyVecEnv``:
@@ -195,9 +195,7 @@ class ReefAUVVecEnv(VecEnv):
         engine: str = "numba",
         **config: Any,
     ) -> None:
-        if isinstance(n_envs, bool) or not isinstance(n_envs, int | np.integer) or n_envs <= 0:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-        n = int(n_envs)
+        n = check_n_envs(n_envs)
         if render_mode is not None:
             raise ValueError(
                 f"ReefAUVVecEnv does not render (render_mode={render_mode!r}); use ReefAUV-v0"
@@ -266,7 +264,6 @@ class ReefAUVVecEnv(VecEnv):
         self._needs_reset = True
         for i, c in enumerate(contexts):
             self._set_context(i, c)
-        self._rngs: list[np.random.Generator | None] = [None] * n
         self._task_names: list[str | None] = [None] * n
         self._steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, OBSERVATION_DIM), dtype=np.float32)
@@ -301,7 +298,7 @@ class ReefAUVVecEnv(VecEnv):
                 f"context must have shape ({CONTEXT_DIM},) or (n_envs={n}, {CONTEXT_DIM}), "
                 f"got {array.shape}"
             )
-        return [_checked(validate_auv_context, row, f"context[{i}]") for i, row in enumerate(array)]
+        return [checked(validate_auv_context, row, f"context[{i}]") for i, row in enumerate(array)]
 
     @staticmethod
     def _per_env_tasks(
@@ -311,38 +308,19 @@ class ReefAUVVecEnv(VecEnv):
         current: Sequence[float],
         organism_mask: Sequence[float],
     ) -> tuple[list[np.ndarray], list[TaskSampler | None]]:
-        if len(tasks) != n:
-            raise ValueError(
-                f"tasks has {len(tasks)} entries but n_envs is {n}: give one task or context "
-                "per sub-env (or a TaskSet / task-set name to share one set)"
-            )
         if context is not None or tuple(current) != (0.0, 0.0, 0.0):
             raise ValueError("give either a task per sub-env (tasks=[...]) or context=, not both")
         if tuple(organism_mask) != (1.0, 1.0, 1.0, 1.0):
             raise ValueError("give either a task per sub-env (tasks=[...]) or organism_mask=")
-        contexts: list[np.ndarray] = []
-        samplers: list[TaskSampler | None] = []
-        for i, entry in enumerate(tasks):
-            if isinstance(entry, Task):  # a one-task set, as ReefAUV-v0's tasks=Task
-                contexts.append(_checked(validate_auv_context, entry.context, f"tasks[{i}]"))
-                samplers.append(resolve_tasks(entry, context_dim=CONTEXT_DIM))
-                _checked(check_task_contexts, samplers[-1], f"tasks[{i}]")
-            else:
-                contexts.append(_checked(validate_auv_context, entry, f"tasks[{i}]"))
-                samplers.append(None)
-        return contexts, samplers
+
+        def one_task_set(task: Task) -> TaskSampler | None:
+            sampler = resolve_tasks(task, context_dim=CONTEXT_DIM)
+            check_task_contexts(sampler)
+            return sampler
+
+        return per_env_tasks(n, tasks, validate_auv_context, one_task_set)
 
     # --- contexts -------------------------------------------------------------------------
-    @property
-    def contexts(self) -> np.ndarray:
-        """(N, 7) float32 copy of every sub-env's context now (``ReefAUVEnv.context``)."""
-        return self._contexts.copy()
-
-    @property
-    def task_contexts(self) -> np.ndarray:
-        """(N, 7) float32 copy of every sub-env's task context (``ReefAUVEnv.task_context``)."""
-        return self._task_contexts.copy()
-
     def _set_context(self, i: int, context: Any) -> None:
         c = validate_auv_context(context)
         self._task_contexts[i] = c
@@ -371,26 +349,6 @@ class ReefAUVVecEnv(VecEnv):
         for i in self._get_indices(indices):
             self._set_context(i, context)
 
-    # --- seeding ----------------------------------------------------------------------------
-    def seed(self, seed: int | Sequence[int] | None = None) -> Sequence[int | None]:
-        """Seed sub-env ``i`` at the next :meth:`reset` with ``seed + i`` (an int, SB3's
-        convention; ``None`` draws one) or with ``seed[i]`` (a sequence of N ints).
-
-        :return: the N seeds.
-        """
-        if seed is None or (isinstance(seed, int | np.integer) and not isinstance(seed, bool)):
-            return super().seed(None if seed is None else int(seed))
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(
-                f"seed needs {self.num_envs} seeds (one per sub-env), got {len(seeds)}"
-            )
-        for s in seeds:
-            if isinstance(s, bool) or not isinstance(s, int | np.integer):
-                raise TypeError(f"seeds must be integers, got {s!r}")
-        self._seeds = [int(s) for s in seeds]
-        return self._seeds
-
     # --- VecEnv API ---------------------------------------------------------------------------
     def reset(self) -> np.ndarray:
         """Reset every sub-env (un-freezing frozen ones), with the seeds of :meth:`seed` and
@@ -409,7 +367,7 @@ class ReefAUVVecEnv(VecEnv):
         return self.config.observation(self._obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = self._check_actions(actions)
+        self._actions = self._check_actions(actions, ACTIONS, "ReefAUV-v0")
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._closed:
@@ -465,76 +423,10 @@ class ReefAUVVecEnv(VecEnv):
         """The PyBullet client id with ``engine="pybullet"``, else (or once closed) -1."""
         return -1 if self._client is None else self._client._client
 
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """Per sub-env ``context`` ((7,) float32 copies) and ``np_random``; any other
-        attribute is shared by all sub-envs (``AttributeError`` if there is none)."""
-        idx = self._get_indices(indices)
-        if attr_name == "context":
-            return list(self._contexts[list(idx)].copy())
-        if attr_name == "task_context":
-            return list(self._task_contexts[list(idx)].copy())
-        if attr_name == "np_random":
-            return [self._rng(i) for i in idx]
-        value = getattr(self, attr_name)
-        return [value for _ in idx]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Only ``context`` can be set (per sub-env, as ``set_context``)."""
-        if attr_name != "context":
-            raise AttributeError(
-                f"ReefAUVVecEnv can set only 'context' per sub-env, not {attr_name!r}"
-            )
-        self.set_context(value, indices)
-
-    def env_method(
-        self,
-        method_name: str,
-        *method_args: Any,
-        indices: VecEnvIndices = None,
-        **method_kwargs: Any,
-    ) -> list[Any]:
-        """Call a sub-env method: ``set_context(context)`` or ``get_wrapper_attr(name)``."""
-        idx = list(self._get_indices(indices))
-        if method_name == "set_context":
-            self.set_context(*method_args, indices=idx, **method_kwargs)
-            return [None] * len(idx)
-        if method_name == "get_wrapper_attr":
-            return self.get_attr(*method_args, indices=idx, **method_kwargs)
-        raise AttributeError(
-            f"ReefAUVVecEnv sub-envs have no method {method_name!r}; valid: "
-            "['set_context', 'get_wrapper_attr']"
-        )
-
-    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        """The sub-envs are not Gymnasium envs, so no wrapper: all ``False``."""
-        return [False] * len(self._get_indices(indices))
-
     # --- internals -------------------------------------------------------------------------------
-    def _rng(self, i: int) -> np.random.Generator:
-        if self._rngs[i] is None:  # as gymnasium's Env.np_random: a random seed on first use
-            self._rngs[i], _ = seeding.np_random()
-        return self._rngs[i]
-
-    def _check_actions(self, actions: Any) -> np.ndarray:
-        a = np.asarray(actions)
-        if a.size != self.num_envs or a.dtype.kind not in "iu":
-            raise ValueError(
-                f"actions must be {self.num_envs} integers in [0, {len(ACTIONS)}) "
-                f"({', '.join(ACTIONS)}), got {actions!r}"
-            )
-        a = a.reshape(self.num_envs).astype(np.int64, copy=False)
-        if a.min() < 0 or a.max() >= len(ACTIONS):
-            raise ValueError(
-                f"invalid action in {a.tolist()}: ReefAUV-v0 takes integers in "
-                f"[0, {len(ACTIONS)}) ({', '.join(ACTIONS)})"
-            )
-        return a
-
     def _reset_one(self, i: int, seed: int | None, options: dict[str, Any] | None) -> None:
         """Sub-env ``i``'s part of ``ReefAUVEnv.reset`` before the observation, in its order."""
-        if seed is not None:
-            self._rngs[i], _ = seeding.np_random(seed)
-        rng = self._rng(i)
+        rng = self._rng(i, seed)
         task = episode_task(options, self._samplers[i], rng)
         if task.options is not None:
             self._variations[i] = task_variation(task.options, self.config.current_variation)
@@ -628,11 +520,3 @@ class ReefAUVVecEnv(VecEnv):
         out = state[:, :3].copy()
         out[:, :2] -= self.origins
         return out
-
-
-def _checked(check: Any, value: Any, name: str) -> np.ndarray:
-    """``check(value)``, with ``name`` in front of any ``ValueError`` message."""
-    try:
-        return check(value)
-    except ValueError as exc:
-        raise ValueError(f"{name}: {exc}") from exc
