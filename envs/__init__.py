@@ -19,6 +19,7 @@ _EXPORTS: dict[str, str] = {
     "NumbaTorpedoFleet": "reef_sb3.envs.torpedo",
     "TorpedoParams": "reef_sb3.envs.torpedo_params",
     "ReefGridEnv": "reef_sb3.envs.reef_grid",
+    "ReefGridVecEnv": "reef_sb3.envs.reef_grid_vec",
 }
 
 

@@ -25,6 +25,7 @@ _EXPORTS: dict[str, str] = {
     "ContextObservation": "reef_sb3.wrappers",
     "VecContextObservation": "reef_sb3.wrappers",
     "ReefAUVVecEnv": "reef_sb3.envs.reef_auv_vec",
+    "ReefGridVecEnv": "reef_sb3.envs.reef_grid_vec",
     "make_task_vec_env": "reef_sb3.vec_env",
     "seed_each": "reef_sb3.vec_env",
     "CurrentSampler": "reef_sb3.tasks",

@@ -1,8 +1,11 @@
 """Vectorised envs with one fixed task per sub-env, and per-sub-env seeding.
 
 - :func:`make_task_vec_env` -- one sub-env per task, episode-monitored, context-wrapped;
-  ``ReefAUV-v0`` gets the batched :class:`reef_sb3.ReefAUVVecEnv` (all vehicles stepped
+  the package's env ids get their batched env (:data:`BATCHED_ENVS`: all sub-envs stepped
   together), every other env id a ``DummyVecEnv`` of single envs.
+- :func:`make_batched_vec_env` -- the batched env of a package env id, monitored and
+  context-wrapped as ``make_vec_env`` would wrap its single envs (what ``reef-train`` trains
+  the grid toy on).
 - :func:`seed_each` -- seed sub-env ``i`` with ``seeds[i]`` at the next ``reset()``.
 - :class:`ExactVecMonitor` -- SB3's ``VecMonitor`` with ``Monitor``'s arithmetic.
 
@@ -14,19 +17,109 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 from numpy.typing import ArrayLike
-from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from reef_sb3.tasks import Task
-from reef_sb3.wrappers import ContextObservation
+from reef_sb3.wrappers import ContextObservation, VecContextObservation
 
-__all__ = ["ExactVecMonitor", "make_task_vec_env", "seed_each"]
+__all__ = [
+    "BATCHED_ENVS",
+    "BatchedEnv",
+    "ExactVecMonitor",
+    "batched_env",
+    "make_batched_vec_env",
+    "make_task_vec_env",
+    "seed_each",
+]
+
+
+class BatchedEnv(NamedTuple):
+    """The batched ``VecEnv`` of an env id.
+
+    :param entry_point: ``"module:Class"``, called as ``Class(n_envs, tasks=..., seed=...,
+        auto_reset=..., **gym_kwargs)`` with the env id's registered kwargs under the user's.
+    :param exact: whether its sub-envs are bitwise the single env (then ``reef-train`` trains
+        on it); otherwise equal to round-off (the same dynamics, other last bits).
+    """
+
+    entry_point: str
+    exact: bool
+
+
+BATCHED_ENVS: dict[str, BatchedEnv] = {
+    "ReefAUV-v0": BatchedEnv("reef_sb3.envs.reef_auv_vec:ReefAUVVecEnv", exact=False),
+    "ReefGrid-Fixed-v0": BatchedEnv("reef_sb3.envs.reef_grid_vec:ReefGridVecEnv", exact=True),
+    "ReefGrid-Random-v0": BatchedEnv("reef_sb3.envs.reef_grid_vec:ReefGridVecEnv", exact=True),
+}
+"""Env id -> its batched env: N sub-envs stepped together, with the dynamics, observations,
+rewards, infos and seeding of N single envs in a ``DummyVecEnv``. ``ReefAUV-v0``'s
+(:class:`reef_sb3.ReefAUVVecEnv`) integrates with a compiled copy of PyBullet's step (equal to
+round-off), the grids' (:class:`reef_sb3.ReefGridVecEnv`) are bitwise the single env."""
+
+
+def batched_env(
+    env_id: str, wrapper: Callable[..., gym.Env] | None, env_kwargs: dict[str, Any] | None
+) -> BatchedEnv | None:
+    """The batched env that can stand for single ``env_id`` envs in ``wrapper`` (``None`` or
+    :class:`~reef_sb3.wrappers.ContextObservation`, whose vectorised form is
+    :class:`~reef_sb3.wrappers.VecContextObservation`), without rendering; else None."""
+    if wrapper not in (None, ContextObservation):
+        return None
+    if (env_kwargs or {}).get("render_mode") is not None:
+        return None
+    return BATCHED_ENVS.get(env_id)
+
+
+def make_batched_vec_env(
+    env_id: str,
+    n_envs: int,
+    tasks: Any = None,
+    *,
+    seed: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    wrapper: Callable[..., gym.Env] | None = ContextObservation,
+    wrapper_kwargs: dict[str, Any] | None = None,
+    auto_reset: bool = True,
+    monitor_file: str | None = None,
+    info_keywords: tuple[str, ...] = (),
+    override_existing: bool = True,
+) -> VecEnv:
+    """``env_id``'s batched env (:data:`BATCHED_ENVS`) with ``n_envs`` sub-envs, in
+    :class:`~reef_sb3.wrappers.VecContextObservation` (if ``wrapper``) and
+    :class:`ExactVecMonitor`: what ``DummyVecEnv([Monitor(wrapper(gym.make(env_id,
+    tasks=tasks, **env_kwargs)))] * n_envs)`` gives, seeded ``seed + i``.
+
+    :param tasks: the batched env's ``tasks=``: a shared source (a task-set name, ...) or one
+        task or context per sub-env.
+    :param monitor_file: ``info_keywords``, ``override_existing``: :class:`ExactVecMonitor`'s
+        ``filename`` (one CSV for all sub-envs) and options.
+    :raises ValueError: no batched env for ``env_id`` with this wrapper (see
+        :func:`batched_env`).
+    """
+    kind = batched_env(env_id, wrapper, env_kwargs)
+    if kind is None:
+        raise ValueError(
+            f"no batched env for {env_id} with wrapper {wrapper!r} and env_kwargs {env_kwargs}; "
+            f"batched env ids: {sorted(BATCHED_ENVS)} (wrapper ContextObservation or None, "
+            "no render_mode)"
+        )
+    kwargs = {**gym.spec(env_id).kwargs, **dict(env_kwargs or {})}
+    venv: VecEnv = load_env_creator(kind.entry_point)(
+        n_envs, tasks=tasks, seed=seed, auto_reset=auto_reset, **kwargs
+    )
+    if seed is not None:
+        venv.action_space.seed(seed)  # as make_vec_env seeds its first env's action space
+    if wrapper is not None:
+        venv = VecContextObservation(venv, **dict(wrapper_kwargs or {}))
+    return ExactVecMonitor(venv, monitor_file, info_keywords, override_existing)
 
 
 def make_task_vec_env(
@@ -59,11 +152,12 @@ def make_task_vec_env(
         :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`). Read an episode's
         ``info["episode"]`` at the step it ends, the first ``done``.
     :return: an SB3 ``VecEnv`` whose sub-envs are episode-monitored (``info["episode"]``).
-        For ``ReefAUV-v0`` with ``wrapper`` ``ContextObservation`` or ``None`` (and no
-        ``render_mode``) it is a :class:`reef_sb3.ReefAUVVecEnv` (wrapped in
-        :class:`~reef_sb3.wrappers.VecContextObservation` and :class:`ExactVecMonitor`), with the
-        same dynamics, observations and seeding as single envs; otherwise a ``DummyVecEnv`` of
-        ``Monitor(wrapper(gym.make(env_id, ...)))``.
+        For the package's env ids with ``wrapper`` ``ContextObservation`` or ``None`` (and no
+        ``render_mode``) it is their batched env (:func:`make_batched_vec_env`:
+        :class:`reef_sb3.ReefAUVVecEnv` or :class:`reef_sb3.ReefGridVecEnv` in
+        :class:`~reef_sb3.wrappers.VecContextObservation` and :class:`ExactVecMonitor`), with
+        the same dynamics, observations and seeding as single envs; otherwise a
+        ``DummyVecEnv`` of ``Monitor(wrapper(gym.make(env_id, ...)))``.
     :raises ValueError: no tasks, or ``env_kwargs`` holding ``context``/``tasks``.
     """
     tasks = list(tasks)
@@ -77,12 +171,17 @@ def make_task_vec_env(
     if wrapper is not None and not callable(wrapper):
         raise TypeError(f"wrapper must be callable or None, got {wrapper!r}")
 
-    if (
-        env_id == "ReefAUV-v0"
-        and wrapper in (None, ContextObservation)
-        and env_kwargs.get("render_mode") is None
-    ):
-        return _batched_auv(tasks, seed, env_kwargs, wrapper, wrapper_kwargs, auto_reset)
+    if batched_env(env_id, wrapper, env_kwargs) is not None:
+        return make_batched_vec_env(
+            env_id,
+            len(tasks),
+            tasks,
+            seed=seed,
+            env_kwargs=env_kwargs,
+            wrapper=wrapper,
+            wrapper_kwargs=wrapper_kwargs,
+            auto_reset=auto_reset,
+        )
 
     def make(task: Task | ArrayLike) -> Callable[[], gym.Env]:
         def thunk() -> gym.Env:
@@ -107,25 +206,6 @@ def make_task_vec_env(
     return venv
 
 
-def _batched_auv(
-    tasks: list[Task | ArrayLike],
-    seed: int | None,
-    env_kwargs: dict[str, Any],
-    wrapper: Callable[..., gym.Env] | None,
-    wrapper_kwargs: dict[str, Any],
-    auto_reset: bool,
-) -> VecEnv:
-    from reef_sb3.envs.reef_auv_vec import ReefAUVVecEnv
-    from reef_sb3.wrappers import VecContextObservation
-
-    venv: VecEnv = ReefAUVVecEnv(
-        len(tasks), tasks=tasks, seed=seed, auto_reset=auto_reset, **env_kwargs
-    )
-    if wrapper is not None:
-        venv = VecContextObservation(venv, **wrapper_kwargs)
-    return ExactVecMonitor(venv)
-
-
 class ExactVecMonitor(VecMonitor):
     """SB3's ``VecMonitor`` with the arithmetic of SB3's ``Monitor``, so a vectorised env's
     ``info["episode"]`` equals what ``Monitor`` around each sub-env reports.
@@ -135,12 +215,27 @@ class ExactVecMonitor(VecMonitor):
     episode's rewards as Python floats, ``"r"`` rounded to 6 decimals, ``"l"`` an int). Steps
     of sub-envs frozen at the end of their episode (``info["frozen"]``, ``auto_reset=False``)
     are not counted: each episode is reported once, at the step it ends.
+
+    :param override_existing: as ``Monitor``'s: ``False`` appends to an existing ``filename``
+        (a resumed run), ``True`` starts it anew.
     """
 
     def __init__(
-        self, venv: VecEnv, filename: str | None = None, info_keywords: tuple[str, ...] = ()
+        self,
+        venv: VecEnv,
+        filename: str | None = None,
+        info_keywords: tuple[str, ...] = (),
+        override_existing: bool = True,
     ) -> None:
-        super().__init__(venv, filename, info_keywords)
+        super().__init__(venv, None, info_keywords)
+        if filename:  # VecMonitor's writer, and Monitor's choice to append to a file
+            env_id = venv.spec.id if getattr(venv, "spec", None) is not None else None
+            self.results_writer = ResultsWriter(
+                filename,
+                header={"t_start": self.t_start, "env_id": str(env_id)},
+                extra_keys=info_keywords,
+                override_existing=override_existing,
+            )
         self._rewards: list[list[float]] = [[] for _ in range(self.num_envs)]
 
     def reset(self) -> VecEnvObs:

@@ -11,7 +11,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor
 
 import reef_sb3
-from reef_sb3 import DDQN, ReefAUVVecEnv, VecContextObservation
+from reef_sb3 import DDQN, ReefAUVVecEnv, ReefGridVecEnv, VecContextObservation
 from reef_sb3.envs import ReefAUVEnv
 from reef_sb3.envs.reef_auv_vec import ENGINES
 from reef_sb3.envs.torpedo_loads import (
@@ -431,7 +431,12 @@ def test_make_task_vec_env_gives_the_batched_env_with_the_dummy_envs_results():
                 episodes += 1
     assert episodes >= len(tasks)
     grid = make_task_vec_env("ReefGrid-Fixed-v0", task_set("reef_grid/train"), wrapper=None)
-    assert isinstance(grid, DummyVecEnv) and grid.observation_space.shape == (347,)
+    assert isinstance(grid.unwrapped, ReefGridVecEnv) and grid.observation_space.shape == (347,)
+    rendering = {"render_mode": "rgb_array"}  # single envs where a batched env cannot render
+    assert isinstance(
+        make_task_vec_env("ReefGrid-Fixed-v0", [np.eye(6)[0]], env_kwargs=rendering),
+        DummyVecEnv,
+    )
     with pytest.raises(ValueError, match="must not set"):
         make_task_vec_env("ReefAUV-v0", tasks, env_kwargs={"tasks": "reef_auv/train"})
     with pytest.raises(ValueError, match="at least one task"):

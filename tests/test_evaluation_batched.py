@@ -27,6 +27,7 @@ from reef_sb3.evaluation import (
     play_episodes,
     wrapper_of,
 )
+from reef_sb3.evaluation.multitask import BATCHED_BATCH_SIZE
 from reef_sb3.moe import MixtureOfExperts
 from reef_sb3.tasks import Task, task_set
 from reef_sb3.wrappers import ContextObservation
@@ -136,7 +137,12 @@ def test_episode_seeds_follow_the_documented_formula_and_the_task_name():
 
 def test_batches_are_rounds_of_every_task():
     evaluator = MultiTaskEvaluator(GRID, TRAIN, TEST, n_eval_episodes=5)  # 6 tasks
-    assert evaluator.effective_batch_size == 6  # single envs: one round at a time by default
+    assert evaluator.batched and evaluator.effective_batch_size == BATCHED_BATCH_SIZE
+    single = MultiTaskEvaluator(
+        GRID, TRAIN, TEST, n_eval_episodes=5, env_kwargs={"render_mode": "rgb_array"}
+    )
+    assert not single.batched
+    assert single.effective_batch_size == 6  # single envs: one round at a time by default
 
     def layout(batch_size: int) -> list[list[tuple[int, int]]]:
         evaluator.batch_size = batch_size

@@ -45,6 +45,7 @@ from reef_sb3.evaluation.episodes import SingleEpisodeVecEnv, play_episodes
 from reef_sb3.evaluation.results import ResultsWriter, RunResults, iqm
 from reef_sb3.evaluation.seeding import EPISODE_SEEDING, episode_seeds
 from reef_sb3.tasks import Task, TaskSet, as_task_set
+from reef_sb3.vec_env import batched_env
 from reef_sb3.wrappers import ContextObservation
 
 __all__ = ["MultiTaskEvaluator", "tag_name", "wrapper_of"]
@@ -144,12 +145,13 @@ class MultiTaskEvaluator:
     envs are built once per distinct batch layout and kept (at most ``max(n_tasks, 2 *
     batch_size)`` sub-envs in all) until :meth:`close`.
 
-    The eval envs: for ``ReefAUV-v0`` with ``wrapper`` :class:`ContextObservation` (or None)
-    and no ``render_mode``, :func:`reef_sb3.vec_env.make_task_vec_env`, a batch's vehicles
-    stepped together (``ReefAUVVecEnv``, ``auto_reset=False``: finished episodes are frozen
-    and free); otherwise a :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv`
-    of :meth:`make_env`, ``Monitor(wrapper(gym.make(env_id, context=task.context,
-    **env_kwargs), **wrapper_kwargs))``.
+    The eval envs: for the package's env ids with ``wrapper`` :class:`ContextObservation` (or
+    None) and no ``render_mode``, :func:`reef_sb3.vec_env.make_task_vec_env`, a batch's
+    episodes stepped together (``ReefAUVVecEnv``, ``ReefGridVecEnv``, ``auto_reset=False``:
+    finished episodes are frozen and free); otherwise a
+    :class:`~reef_sb3.evaluation.episodes.SingleEpisodeVecEnv` of :meth:`make_env`,
+    ``Monitor(wrapper(gym.make(env_id, context=task.context, **env_kwargs),
+    **wrapper_kwargs))``.
     Returns and lengths are ``info["episode"]`` of SB3's ``Monitor`` (or of
     :class:`~reef_sb3.vec_env.ExactVecMonitor`, the same arithmetic), success is
     ``info["is_success"]`` at each episode's end: what SB3's ``evaluate_policy`` reports.
@@ -165,7 +167,7 @@ class MultiTaskEvaluator:
     :param deterministic: greedy actions (``predict(..., deterministic=True)``).
     :param seed: seed of the evaluation episodes, >= 0.
     :param batch_size: the most episodes played at once (sub-envs of one vectorised env).
-        None: :data:`BATCHED_BATCH_SIZE` for the batched ``ReefAUV-v0`` env, else ``n_tasks``
+        None: :data:`BATCHED_BATCH_SIZE` for a batched env, else ``n_tasks``
         (one env per task at a time, as much memory as playing task by task).
     :param results_path: the run's ``.npz`` results file, appended after every evaluation; None
         keeps the rows in memory only (:attr:`results`).
@@ -382,12 +384,9 @@ class MultiTaskEvaluator:
 
     @property
     def batched(self) -> bool:
-        """Whether the eval envs are the batched ``ReefAUVVecEnv`` (see the class docstring)."""
-        return (
-            self.env_id == "ReefAUV-v0"
-            and self.wrapper in (None, ContextObservation)
-            and self.env_kwargs.get("render_mode") is None
-        )
+        """Whether the eval envs are a batched env (``ReefAUVVecEnv``, ``ReefGridVecEnv``; see
+        the class docstring)."""
+        return batched_env(self.env_id, self.wrapper, self.env_kwargs) is not None
 
     @property
     def effective_batch_size(self) -> int:

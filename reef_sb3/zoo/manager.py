@@ -33,11 +33,13 @@ from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from reef_sb3.evaluation import MultiTaskEvalCallback
+from reef_sb3.evaluation.multitask import wrapper_of
 from reef_sb3.files import write_atomically, write_json_atomically
 from reef_sb3.tasks import as_task_set
+from reef_sb3.wrappers import ContextObservation
 from reef_sb3.zoo.algos import ALGOS
 from reef_sb3.zoo.tuning import TuningMixin
 
@@ -318,16 +320,50 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         return processed
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
-        """rl_zoo3's envs; for ``--algo moe`` one sub-env per task of ``env_kwargs.tasks``
-        (sub-env ``i`` task ``i``, seeded ``seed + i``), each in ``ContextObservation``."""
-        if self.algo != "moe":
-            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
-        from reef_sb3.vec_env import make_task_vec_env
+        """rl_zoo3's envs, except:
+
+        - ``--algo moe``: one sub-env per task of ``env_kwargs.tasks`` (sub-env ``i`` task
+          ``i``, seeded ``seed + i``), each in ``ContextObservation``;
+        - an env id whose batched env is bitwise its single env (the grid toy,
+          :data:`reef_sb3.vec_env.BATCHED_ENVS`), in the default ``DummyVecEnv`` with
+          ``ContextObservation`` or no wrapper and no other vec-env layer: that batched env
+          (:func:`reef_sb3.vec_env.make_batched_vec_env`), the same episodes at a fraction of
+          the cost; the episode log is one ``0.monitor.csv`` for all sub-envs (rl_zoo3's name
+          for its first env's).
+        """
+        from reef_sb3.vec_env import batched_env, make_batched_vec_env, make_task_vec_env
 
         env_kwargs = dict(self.eval_env_kwargs if eval_env else self.env_kwargs)
-        tasks = as_task_set(env_kwargs.pop("tasks"))
-        return make_task_vec_env(
-            self.env_name.gym_id, list(tasks), seed=self.seed, env_kwargs=env_kwargs
+        if self.algo == "moe":
+            tasks = as_task_set(env_kwargs.pop("tasks"))
+            return make_task_vec_env(
+                self.env_name.gym_id, list(tasks), seed=self.seed, env_kwargs=env_kwargs
+            )
+        plain = (
+            self.vec_env_class is DummyVecEnv
+            and not self.vec_env_kwargs
+            and self.vec_env_wrapper is None
+            and not self.normalize
+            and self.frame_stack is None
+            and set(self.monitor_kwargs) <= {"info_keywords", "override_existing"}
+        )
+        kind = batched_env(self.env_name.gym_id, ContextObservation, env_kwargs) if plain else None
+        if kind is None or not kind.exact:
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        wrapper, wrapper_kwargs = wrapper_of(self.env_name.gym_id, env_kwargs, self.env_wrapper)
+        if batched_env(self.env_name.gym_id, wrapper, env_kwargs) is None:
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        return make_batched_vec_env(
+            self.env_name.gym_id,
+            n_envs,
+            env_kwargs.pop("tasks", None),
+            seed=self.seed,
+            env_kwargs=env_kwargs,
+            wrapper=wrapper,
+            wrapper_kwargs=wrapper_kwargs,
+            monitor_file=None if eval_env or no_log else os.path.join(self.save_path, "0"),
+            info_keywords=tuple(self.monitor_kwargs.get("info_keywords", ())),
+            override_existing=self.monitor_kwargs.get("override_existing", True),
         )
 
     def _preprocess_action_noise(  # type: ignore[override]
