@@ -6,6 +6,9 @@ machines are shared and noisy; an absolute figure alone proves little):
 * ``physics``  -- ``bench/speed_physics.py``: the single ``ReefAUV-v0`` step against its PyBullet
   floor, and ``ReefAUVVecEnv`` (N vehicles stepped together, by the compiled kernel or in one
   PyBullet world) against N ``ReefAUV-v0`` in a ``DummyVecEnv``;
+* ``grid``     -- ``bench/speed_grid.py``: ``ReefGridVecEnv`` (N grids stepped together)
+  against N single ``ReefGrid-*`` envs in a ``DummyVecEnv``, at cDDQN's, the MoE's and one
+  evaluation's N;
 * ``learner``  -- ``bench/speed_learner.py``: the lean ``reef_sb3.DDQN`` against SB3's ``DQN``
   at the same update-to-data ratio;
 * ``eval``     -- ``bench/speed_eval.py``: the batched ``MultiTaskEvaluator`` against one
@@ -42,6 +45,7 @@ sys.path.insert(0, str(HERE))
 
 PARTS: dict[str, str] = {
     "physics": "speed_physics",
+    "grid": "speed_grid",
     "learner": "speed_learner",
     "eval": "speed_eval",
     "experts": "speed_experts",

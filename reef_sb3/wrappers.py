@@ -19,6 +19,8 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvWrapper,
 )
 
+from reef_sb3.envs.batched import BatchedVecEnv
+
 __all__ = ["ContextObservation", "VecContextObservation"]
 
 
@@ -188,12 +190,17 @@ class VecContextObservation(VecEnvWrapper):
         self.context_dim = int(self.context_space.shape[0])
         super().__init__(venv, observation_space=observation_space)
         self._before: np.ndarray | None = None
+        # a batched env holds its contexts as one (N, d) array: read it directly
+        self._batched = venv if isinstance(venv, BatchedVecEnv) else None
 
     def contexts(self) -> np.ndarray:
         """(N, d) float32: the contexts the policy sees now (zeros if ``hide_context``)."""
         if self.hide_context:
             return np.zeros((self.num_envs, self.context_dim), dtype=np.float32)
-        contexts = np.asarray(self.venv.get_attr("context"), dtype=np.float32)
+        if self._batched is not None:
+            contexts = self._batched.contexts
+        else:
+            contexts = np.asarray(self.venv.get_attr("context"), dtype=np.float32)
         if contexts.shape != (self.num_envs, self.context_dim):
             raise ValueError(
                 f"the sub-envs' contexts have shape {contexts.shape}, expected "
