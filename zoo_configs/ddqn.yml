@@ -11,6 +11,8 @@ ReefGrid-Fixed-v0: &grid
     tasks: reef_grid/train                 # paper: train set red, green, yellow, grey
   learning_rate: !!float 3e-4              # ours
   buffer_size: 1000000                     # ours
+  replay_buffer_kwargs:                    # ours: the {0, 1} observations stored exactly as
+    observation_dtype: uint8               #   uint8 (0.7 GB for 1M, not 2.8 GB)
   learning_starts: 1000                    # ours
   batch_size: 64                           # rl-blox
   gamma: 0.99                              # rl-blox
@@ -48,6 +50,7 @@ ReefAUV-v0:
     tasks: reef_auv/train                  # paper: 5 currents x 4 organism types
     normalize_observation: true            # ours: the paper's state in units of order one
   buffer_size: 250000                      # ours: the whole budget
+  replay_buffer_kwargs: {}                 # SI observations: stored as float32
   reward_scale: 0.01                       # ours: +-1000 terminal rewards become +-10
   n_steps: 5                               # ours: 5-step returns (3 before; docs/results/auv-cddqn)
   exploration_final_eps: 0.05              # ours: 10 % random actions drift the vehicle out

@@ -17,10 +17,12 @@ from __future__ import annotations
 import io
 import math
 import pathlib
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer, ReplayBufferSamples
 from stable_baselines3.common.policies import BasePolicy
@@ -28,6 +30,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.dqn import policies as dqn_policies
 from torch.nn import functional as F
 
+from reef_sb3.ddqn.compact import CompactNStepReplayBuffer, CompactReplayBuffer
 from reef_sb3.ddqn.lean import (
     FusedAdam,
     LeanQPolicy,
@@ -87,6 +90,12 @@ class DDQN(DQN):
     (see :meth:`train`, :class:`DDQNPolicy` and :meth:`_store_transition`;
     ``bench/speed_learner.py`` measures it against SB3's ``DQN``).
 
+    - **replay_buffer_kwargs={"observation_dtype": "uint8"}** (with no ``replay_buffer_class``)
+      stores integral observations, such as the grid's {0, 1} views and contexts, in that
+      integer dtype: SB3's buffer with :class:`~reef_sb3.ddqn.compact.CompactStorage`
+      (:class:`~reef_sb3.ddqn.compact.CompactReplayBuffer`, or the n-step one with
+      ``n_steps > 1``), a quarter of float32's memory, the same samples, and checkpoints of
+      the rows written so far.
     - **reward_scale**: the rewards stored in the replay buffer are the env's times
       ``reward_scale`` (default 1: unchanged), so the Q-values and TD errors are in scaled
       units while the env, its ``Monitor`` and every evaluation keep the task's own rewards.
@@ -129,17 +138,31 @@ class DDQN(DQN):
         kwargs = self.replay_buffer_kwargs
         if (
             self.n_steps > 1
-            and self.replay_buffer_class is NStepReplayBuffer
+            and self.replay_buffer_class in (NStepReplayBuffer, CompactNStepReplayBuffer)
             and kwargs.get("n_steps") == self.n_steps
             and kwargs.get("gamma") == self.gamma
         ):
-            # The n-step buffer SB3 chose itself when the model was built (a loaded model):
-            # let SB3 choose it again, rather than warn that a custom buffer ignores n_steps.
+            # The n-step buffer chosen when the model was built (a loaded model): choose it
+            # again, rather than let SB3 warn that a custom buffer ignores n_steps.
             self.replay_buffer_class = None
-            self.replay_buffer_kwargs = {
+            self.replay_buffer_kwargs = kwargs = {
                 k: v for k, v in kwargs.items() if k not in ("n_steps", "gamma")
             }
-        super()._setup_model()
+        if self.replay_buffer_class is None and "observation_dtype" in kwargs:
+            if not isinstance(self.observation_space, spaces.Box):
+                raise ValueError(
+                    "replay_buffer_kwargs observation_dtype needs a Box observation space, got "
+                    f"{type(self.observation_space).__name__}"
+                )
+            if self.n_steps > 1:
+                self.replay_buffer_class = CompactNStepReplayBuffer
+                self.replay_buffer_kwargs = {**kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+            else:
+                self.replay_buffer_class = CompactReplayBuffer
+        with warnings.catch_warnings():
+            if self.replay_buffer_class is CompactNStepReplayBuffer:  # set up with n_steps
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because")
+            super()._setup_model()
         self._lean_parts: _LeanParts | None = None
         self._sampler_cache: tuple | None = None  # (buffer, batch_size, sampler or None)
 

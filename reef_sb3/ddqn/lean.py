@@ -40,6 +40,7 @@ from torch import nn
 from torch.nn import functional as F
 from torch.optim import optimizer as optim_module
 
+from reef_sb3.ddqn.compact import CompactNStepReplayBuffer, CompactReplayBuffer
 from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
 
 __all__ = [
@@ -297,6 +298,12 @@ class FusedAdam:
         )
 
 
+SAMPLED_BUFFERS: tuple[type[ReplayBuffer], ...] = (
+    ReplayBuffer, NStepReplayBuffer, CompactReplayBuffer, CompactNStepReplayBuffer,
+)  # fmt: skip
+"""The replay buffer classes :class:`ReplaySampler` samples (exactly these, no subclass)."""
+
+
 class ReplaySampler:
     """``ReplayBuffer.sample(batch_size)`` into preallocated arrays, for a flat ``Box`` buffer
     (SB3's ``ReplayBuffer``, or its ``NStepReplayBuffer`` with n-step returns).
@@ -311,8 +318,13 @@ class ReplaySampler:
         self.buffer = buffer
         self.batch_size = batch_size
         n = batch_size
-        self._obs = np.empty(
-            (2 * n, buffer.observations.shape[-1]), dtype=buffer.observations.dtype
+        dim = buffer.observations.shape[-1]
+        # samples in the observation space's dtype (a compact buffer stores another)
+        self._obs = np.empty((2 * n, dim), dtype=buffer.observation_space.dtype)
+        self._stored_obs = (
+            None
+            if buffer.observations.dtype == self._obs.dtype
+            else np.empty((2 * n, dim), dtype=buffer.observations.dtype)
         )
         self._actions = np.empty((n, buffer.actions.shape[-1]), dtype=buffer.actions.dtype)
         self._rewards = np.empty((n, 1), dtype=buffer.rewards.dtype)
@@ -339,11 +351,12 @@ class ReplaySampler:
     @classmethod
     def of(cls, buffer: ReplayBuffer | None, batch_size: int) -> ReplaySampler | None:
         """A sampler for ``buffer``, or ``None`` unless it is a plain SB3 ``ReplayBuffer`` or
-        ``NStepReplayBuffer`` (not a subclass, nor the HER buffers; ``n_steps`` at most
+        ``NStepReplayBuffer`` or their compact forms (:mod:`reef_sb3.ddqn.compact`; no other
+        subclass, nor the HER buffers; ``n_steps`` at most
         :data:`~reef_sb3.ddqn.n_step.MAX_N_STEPS`) on the CPU, of 1-D observations, without
         ``optimize_memory_usage``."""
         if (
-            type(buffer) not in (ReplayBuffer, NStepReplayBuffer)
+            type(buffer) not in SAMPLED_BUFFERS
             or getattr(buffer, "n_steps", 1) > MAX_N_STEPS
             or buffer.optimize_memory_usage
             or th.device(buffer.device).type != "cpu"
@@ -407,8 +420,13 @@ class ReplaySampler:
         if buf.n_envs > 1:  # (with one env, SB3's randint(0, 1) draws nothing from the RNG)
             flat = flat * buf.n_envs + np.random.randint(0, high=buf.n_envs, size=(n,))  # noqa: NPY002
         obs, next_obs, actions, rewards, dones, timeouts = self._flat_views()
-        obs.take(flat, axis=0, out=self._obs_halves[0])
-        next_obs.take(flat, axis=0, out=self._obs_halves[1])
+        if self._stored_obs is None:
+            obs.take(flat, axis=0, out=self._obs_halves[0])
+            next_obs.take(flat, axis=0, out=self._obs_halves[1])
+        else:  # gathered in the storage dtype, then cast (exact: integral values)
+            obs.take(flat, axis=0, out=self._stored_obs[:n])
+            next_obs.take(flat, axis=0, out=self._stored_obs[n:])
+            np.copyto(self._obs, self._stored_obs)
         actions.take(flat, axis=0, out=self._actions)
         rewards.take(flat, axis=0, out=self._rewards)
         dones.take(flat, axis=0, out=self._bootstrap)

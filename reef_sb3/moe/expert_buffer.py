@@ -3,9 +3,7 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
-from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -16,17 +14,13 @@ from stable_baselines3.common.type_aliases import (
 )
 from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
 
+from reef_sb3.ddqn.compact import CompactStorage
 from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
-
-try:
-    import psutil
-except ImportError:  # as SB3: no memory check without psutil
-    psutil = None
 
 __all__ = ["ExpertReplayBuffer"]
 
 
-class ExpertReplayBuffer(ReplayBuffer):
+class ExpertReplayBuffer(CompactStorage, ReplayBuffer):
     """N experts' replay buffers in one: SB3's ``ReplayBuffer`` storage with one column per
     expert (arrays ``(buffer_size, n_experts, ...)``), filled by one ``add`` per vec-env step
     (column ``i`` is sub-env ``i``, expert ``i``'s env), and sampled per expert.
@@ -80,12 +74,12 @@ class ExpertReplayBuffer(ReplayBuffer):
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
         if n_steps > 1 and optimize_memory_usage:
             raise ValueError("n-step returns do not support optimize_memory_usage=True (as SB3)")
-        storage = _storage_dtype(observation_dtype, observation_space)
-        with warnings.catch_warnings():
-            if storage is not None:  # SB3 counts the space's dtype: checked below instead
-                warnings.filterwarnings("ignore", message=_SB3_MEMORY_WARNING)
-            # SB3 divides the size among the envs; each expert gets the whole buffer_size.
-            super().__init__(
+        self.observation_space = observation_space
+        # SB3 divides the size among the envs; each expert gets the whole buffer_size.
+        self._init_storage(
+            observation_dtype,
+            lambda: ReplayBuffer.__init__(
+                self,
                 int(buffer_size) * int(n_experts),
                 observation_space,
                 action_space,
@@ -93,70 +87,10 @@ class ExpertReplayBuffer(ReplayBuffer):
                 n_envs=int(n_experts),
                 optimize_memory_usage=optimize_memory_usage,
                 handle_timeout_termination=handle_timeout_termination,
-            )
+            ),
+        )
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
-        self._storage_dtype = storage
-        if storage is not None:
-            shape = (self.buffer_size, self.n_envs, *self.obs_shape)
-            self.observations = np.zeros(shape, dtype=storage)
-            if self.next_observations is not None:
-                self.next_observations = np.zeros(shape, dtype=storage)
-            self._check_memory()
-
-    def _check_memory(self) -> None:
-        """SB3's warning when the buffer's arrays exceed the available memory, counted in
-        the storage dtype (SB3 itself counts the observation space's)."""
-        if psutil is None:
-            return
-        arrays = (self.observations, self.next_observations, self.actions, self.rewards)
-        nbytes = sum(a.nbytes for a in arrays if a is not None) + self.dones.nbytes
-        available = psutil.virtual_memory().available
-        if nbytes > available:
-            warnings.warn(
-                f"{_SB3_MEMORY_WARNING} {nbytes / 1e9:.2f}GB > {available / 1e9:.2f}GB",
-                stacklevel=3,
-            )
-
-    def _stored(self, name: str, values: np.ndarray) -> np.ndarray:
-        """``values`` in the storage dtype; refuses values it cannot hold exactly (a silent
-        cast would change them)."""
-        if self._storage_dtype is None:
-            return values
-        values = np.asarray(values)
-        with np.errstate(invalid="ignore"):  # NaN, inf, out of range: cast to some integer
-            stored = values.astype(self._storage_dtype)
-        exact = stored == values  # an exact value survives the cast; no other value does
-        if not exact.all():
-            info = np.iinfo(self._storage_dtype)
-            bad = values[~exact].flat[0].item()
-            raise ValueError(
-                f"{name} holds {bad!r}, which the replay buffer's observation_dtype "
-                f"{self._storage_dtype} cannot store exactly (integers in [{info.min}, "
-                f"{info.max}] only); store these observations in the space's dtype "
-                "(no observation_dtype)"
-            )
-        return stored
-
-    def add(  # type: ignore[override]
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        """SB3's ``ReplayBuffer.add`` (one row: one transition per expert), first refusing
-        observations the storage dtype cannot hold exactly (class docstring)."""
-        obs, next_obs = self._stored("obs", obs), self._stored("next_obs", next_obs)
-        super().add(obs, next_obs, action, reward, done, infos)
-
-    def _observations(self, values: np.ndarray) -> np.ndarray:
-        """Stored observations back in the observation space's dtype."""
-        if self._storage_dtype is None:
-            return values
-        return values.astype(self.observation_space.dtype)
 
     @property
     def n_experts(self) -> int:
@@ -203,9 +137,9 @@ class ExpertReplayBuffer(ReplayBuffer):
             next_obs = self.next_observations[batch_inds, column]
         dones = self.dones[batch_inds, column] * (1 - self.timeouts[batch_inds, column])
         data = (
-            self._normalize_obs(self._observations(self.observations[batch_inds, column]), env),
+            self._normalize_obs(self.observations[batch_inds, column], env),
             self.actions[batch_inds, column],
-            self._normalize_obs(self._observations(next_obs), env),
+            self._normalize_obs(next_obs, env),
             dones[..., None],
             self._normalize_reward(self.rewards[batch_inds, column][..., None], env),
         )
@@ -243,15 +177,13 @@ class ExpertReplayBuffer(ReplayBuffer):
             discounts = self.gamma ** np.arange(self.n_steps, dtype=np.float32)
             n_step_returns = (rewards_seq * discounts * mask).sum(axis=2, keepdims=True)
             last_indices = (batch_inds + done_idx) % self.buffer_size
-            next_obs = self._normalize_obs(
-                self._observations(self.next_observations[last_indices, column]), env
-            )
+            next_obs = self._normalize_obs(self.next_observations[last_indices, column], env)
             next_dones = self.dones[last_indices, column][..., None].astype(np.float32)
             next_timeouts = self.timeouts[last_indices, column][..., None].astype(np.float32)
             final_dones = next_dones * (1.0 - next_timeouts)
         finally:
             self.timeouts[last_valid_index] = original_timeouts
-        obs = self._normalize_obs(self._observations(self.observations[batch_inds, column]), env)
+        obs = self._normalize_obs(self.observations[batch_inds, column], env)
         return ReplayBufferSamples(
             observations=self.to_torch(obs, copy=False),
             actions=self.to_torch(self.actions[batch_inds, column], copy=False),
@@ -285,34 +217,6 @@ class ExpertReplayBuffer(ReplayBuffer):
         return ReplayBufferSamples(
             *(self.to_torch(x.reshape(n, batch, *x.shape[1:]), copy=False) for x in data)
         )
-
-    _ARRAYS: ClassVar[tuple[str, ...]] = (
-        "observations", "next_observations", "actions", "rewards", "dones", "timeouts",
-    )  # fmt: skip
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickle (SB3's ``save_replay_buffer``) only the rows written so far: a checkpoint at
-        step k of a budget-sized buffer holds k rows, not the budget's zeros. The rows are
-        views (leading rows of a C-contiguous array are contiguous), which pickle protocol 5
-        writes without a copy: a checkpoint needs no second buffer's worth of memory (with a
-        copy, the fixed grid's 4 experts x 1M steps ran out of 24 GB at 600k steps)."""
-        state = dict(vars(self))
-        if not self.full:
-            for key in self._ARRAYS:
-                if isinstance(state.get(key), np.ndarray):
-                    state[key] = state[key][: self.pos]
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, padding the rows of a buffer that was not full back to ``buffer_size``."""
-        self.__dict__.update(state)
-        self.__dict__.setdefault("_storage_dtype", None)  # a buffer pickled before the option
-        for key in self._ARRAYS:
-            array = getattr(self, key, None)
-            if isinstance(array, np.ndarray) and array.shape[0] != self.buffer_size:
-                padded = np.zeros((self.buffer_size, *array.shape[1:]), dtype=array.dtype)
-                padded[: array.shape[0]] = array
-                setattr(self, key, padded)
 
     def expert_buffer(self, index: int) -> ReplayBuffer:
         """Expert ``index``'s own buffer as a plain SB3 ``ReplayBuffer`` (``NStepReplayBuffer``
@@ -364,30 +268,3 @@ class ExpertReplayBuffer(ReplayBuffer):
                         source = self._stored(f"expert {i}'s {key}", source)
                     target[:, i] = source
         self.pos, self.full = int(buffers[0].pos), bool(buffers[0].full)
-
-
-_SB3_MEMORY_WARNING = (
-    "This system does not have apparently enough memory to store the complete replay buffer"
-)
-"""The start of SB3's ``ReplayBuffer`` warning (``ExpertReplayBuffer`` words its own alike)."""
-
-
-def _storage_dtype(dtype: str | np.dtype | None, space: spaces.Space) -> np.dtype | None:
-    """The integer storage dtype for ``observation_dtype``, or None to store in the space's.
-
-    :raises ValueError: not a numpy dtype, or neither an integer dtype nor the space's own.
-    """
-    if dtype is None:
-        return None
-    try:
-        storage = np.dtype(dtype)
-    except TypeError:
-        raise ValueError(f"observation_dtype {dtype!r} is not a numpy dtype") from None
-    if storage == space.dtype:
-        return None
-    if not np.issubdtype(storage, np.integer):
-        raise ValueError(
-            f"observation_dtype must be an integer dtype (it stores integral observations "
-            f"exactly) or the observation space's {space.dtype}, got {storage}"
-        )
-    return storage

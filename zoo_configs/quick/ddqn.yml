@@ -10,6 +10,8 @@ ReefGrid-Fixed-v0:
     tasks: reef_grid/train
   learning_rate: !!float 1e-3
   buffer_size: 50000
+  replay_buffer_kwargs:
+    observation_dtype: uint8
   learning_starts: 1000
   batch_size: 64
   train_freq: 4
