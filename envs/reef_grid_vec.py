@@ -298,9 +298,7 @@ class ReefGridVecEnv(BatchedVecEnv):
                 f"context must be one (6,) context or colour name (several colours: "
                 f"'red+blue'), or n_envs={n} of them; got {len(rows)}"
             )
-        return [
-            ReefGridEnv._parse_context(row, name=f"context[{i}]") for i, row in enumerate(rows)
-        ]
+        return [ReefGridEnv._parse_context(row, name=f"context[{i}]") for i, row in enumerate(rows)]
 
     # --- contexts -----------------------------------------------------------------------------
     @property

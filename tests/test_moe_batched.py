@@ -503,3 +503,24 @@ def test_memory_warning_counts_the_storage_dtype(monkeypatch):
     available(uint8_bytes - 1)
     with pytest.warns(UserWarning, match=f"{uint8_bytes / 1e9:.2f}GB > "):
         ExpertReplayBuffer(1000, space, actions, **kwargs)
+
+
+def test_set_training_mode_sets_every_module_as_module_train_does():
+    model = BatchedExperts("MlpPolicy", grid_env(), TASKS, buffer_size=100)
+    policy = model.policy
+    for mode in (True, False, True):
+        policy.set_training_mode(mode)
+        assert all(m.training is mode for m in policy.modules())
+    # a network replaced later is listed again; a module with its own train() gets Module.train
+    calls = []
+
+    class Counting(th.nn.Module):
+        def train(self, mode: bool = True):
+            calls.append(mode)
+            return super().train(mode)
+
+    policy.extra = Counting()  # a new child of the policy: listed again, with its own train()
+    policy.set_training_mode(False)
+    assert calls == [False] and not policy.extra.training
+    policy.set_training_mode(True)
+    assert calls == [False, True] and all(m.training for m in policy.modules())

@@ -8,6 +8,7 @@ from reef_sb3.moe.artefact import algo_class, algo_name, allowed_names
 
 __all__ = ["resolve_algo"]
 
+
 def resolve_algo(algo: type[BaseAlgorithm] | str) -> type[BaseAlgorithm]:
     """An expert's SB3 algorithm class from a class, a name of the experts' allow-list
     (:data:`reef_sb3.moe.EXPERT_ALGOS`, e.g. ``"ddqn"``, ``"dqn"``, ``"qrdqn"``, and the

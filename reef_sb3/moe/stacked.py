@@ -192,8 +192,22 @@ class StackedQPolicy(nn.Module):
             self.optimizer = th.optim.Adam(params, **optimizer_kwargs)
 
     def set_training_mode(self, mode: bool) -> None:
-        """Train (True) or eval (False) mode, as SB3's ``BasePolicy.set_training_mode``."""
-        self.train(mode)
+        """Train (True) or eval (False) mode, as SB3's ``BasePolicy.set_training_mode``
+        (``Module.train``): ``training`` set on the policy and each of its modules directly
+        where none overrides ``train`` (it is called twice per rollout, and ``Module.train``
+        walks the module tree)."""
+        children = tuple(self._modules.values())
+        cached = self.__dict__.get("_plain_modules")
+        if cached is None or cached[0] != children:  # listed again if a network is replaced
+            listed = list(self.modules())
+            plain = all(type(m).train is nn.Module.train for m in listed)
+            cached = self.__dict__["_plain_modules"] = (children, listed if plain else [])
+        modules = cached[1]
+        if not modules or type(mode) is not bool:
+            self.train(mode)
+            return
+        for module in modules:
+            module.__dict__["training"] = mode
 
 
 # --------------------------------------------------------------------------------------------
