@@ -65,7 +65,8 @@ class CompactStorage:
       (no copy: a checkpoint needs no second buffer's worth of memory); unpickling pads them
       back to ``buffer_size``.
 
-    Subclasses call :meth:`_init_storage` around the base class's ``__init__``.
+    Its ``__init__`` takes the base class's arguments and ``observation_dtype``; a subclass
+    with its own ``__init__`` calls :meth:`_init_storage` around the base class's.
     """
 
     _ARRAYS: ClassVar[tuple[str, ...]] = (
@@ -80,6 +81,22 @@ class CompactStorage:
     obs_shape: tuple[int, ...]
     pos: int
     full: bool
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *args: Any,
+        observation_dtype: str | np.dtype | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.observation_space = observation_space
+        base = super()
+        self._init_storage(
+            observation_dtype,
+            lambda: base.__init__(buffer_size, observation_space, action_space, *args, **kwargs),
+        )
 
     def _init_storage(self, observation_dtype: Any, init: Any) -> None:
         """Run the base class's ``init()`` (SB3's memory warning silenced where the storage
@@ -179,23 +196,6 @@ class CompactReplayBuffer(CompactStorage, ReplayBuffer):
     :raises ValueError: an ``observation_dtype`` that is not an integer dtype or the space's.
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        *args: Any,
-        observation_dtype: str | np.dtype | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self.observation_space = observation_space
-        self._init_storage(
-            observation_dtype,
-            lambda: ReplayBuffer.__init__(
-                self, buffer_size, observation_space, action_space, *args, **kwargs
-            ),
-        )
-
 
 class CompactNStepReplayBuffer(CompactStorage, NStepReplayBuffer):
     """SB3's ``NStepReplayBuffer`` with :class:`CompactStorage`.
@@ -205,20 +205,3 @@ class CompactNStepReplayBuffer(CompactStorage, NStepReplayBuffer):
         (``n_steps``, ``gamma``).
     :raises ValueError: an ``observation_dtype`` that is not an integer dtype or the space's.
     """
-
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        *args: Any,
-        observation_dtype: str | np.dtype | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self.observation_space = observation_space
-        self._init_storage(
-            observation_dtype,
-            lambda: NStepReplayBuffer.__init__(
-                self, buffer_size, observation_space, action_space, *args, **kwargs
-            ),
-        )
