@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
@@ -83,6 +84,9 @@ class BatchedVecEnv(VecEnv):
 
     _contexts: np.ndarray
     _task_contexts: np.ndarray
+    spec: EnvSpec | None = None
+    """The registered spec of the env id whose single envs this stands for (set by
+    :func:`reef_sb3.vec_env.make_batched_vec_env`; SB3's ``VecMonitor`` logs its id), or None."""
 
     def __init__(self, n_envs: int, observation_space: Any, action_space: Any) -> None:
         self._rngs: list[np.random.Generator | None] = [None] * n_envs

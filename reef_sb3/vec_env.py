@@ -115,6 +115,7 @@ def make_batched_vec_env(
     venv: VecEnv = load_env_creator(kind.entry_point)(
         n_envs, tasks=tasks, seed=seed, auto_reset=auto_reset, **kwargs
     )
+    venv.spec = gym.spec(env_id)
     if seed is not None:
         venv.action_space.seed(seed)  # as make_vec_env seeds its first env's action space
     if wrapper is not None:

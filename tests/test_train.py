@@ -77,6 +77,27 @@ def scalar_tags(tb_dir: Path) -> set[str]:
     return tags
 
 
+@pytest.mark.parametrize("vec_env", ["dummy", "subproc"])
+def test_cddqn_trains_the_grid_on_its_batched_env_unless_told_otherwise(tmp_path, vec_env):
+    """rl_zoo3's default DummyVecEnv of grid envs becomes the bitwise-equal ReefGridVecEnv:
+    one monitor file for both sub-envs; another vec env class keeps rl_zoo3's envs."""
+    config = write_config(tmp_path, "ddqn")
+    done = reef_train(
+        tmp_path, "--algo", "ddqn", "--env", ENV, "-conf", str(config), "--seed", "3",
+        "--vec-env", vec_env, "-params", "n_envs:2",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "logs" / "ddqn" / f"{ENV}_1"
+    monitors = sorted(p.name for p in run.glob("*.monitor.csv"))
+    if vec_env == "dummy":
+        assert monitors == ["0.monitor.csv"]
+        header = json.loads((run / "0.monitor.csv").read_text().splitlines()[0][1:])
+        assert header["env_id"] == ENV
+    else:
+        assert monitors == ["0.monitor.csv", "1.monitor.csv"]
+    assert sum(len(monitor_steps(run / m)) for m in monitors) >= 2  # episodes logged
+
+
 @pytest.mark.parametrize("algo", ["ddqn", "moe"])
 def test_reef_train_creates_the_run_folder_tensorboard_and_a_loadable_model(tmp_path, algo):
     config = write_config(tmp_path, algo)
