@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
@@ -84,6 +85,9 @@ class BatchedVecEnv(VecEnv):
 
     _contexts: np.ndarray
     _task_contexts: np.ndarray
+    _closed: bool
+    _needs_reset: bool
+    _actions: np.ndarray | None
     spec: EnvSpec | None = None
     """The registered spec of the env id whose single envs this stands for (set by
     :func:`reef_sb3.vec_env.make_batched_vec_env`; SB3's ``VecMonitor`` logs its id), or None."""
@@ -182,6 +186,19 @@ class BatchedVecEnv(VecEnv):
         return [False] * len(self._get_indices(indices))
 
     # --- checks -------------------------------------------------------------------------------
+    def _pending_actions(self) -> np.ndarray:
+        """The actions of ``step_async``, once ``step_wait`` may run: not closed, reset since
+        built, ``step_async`` called (else the error that says which)."""
+        name = type(self).__name__
+        if self._closed:
+            raise RuntimeError(f"step() called on a closed {name}")
+        if self._needs_reset:
+            raise ResetNeeded(f"{name}.step_wait() called before reset(): call reset() first")
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        actions, self._actions = self._actions, None
+        return actions
+
     def _check_actions(self, actions: Any, names: Sequence[str], env: str) -> np.ndarray:
         """(N,) int64 actions, or ``ValueError`` naming ``env``'s actions ``names``."""
         a = np.asarray(actions)

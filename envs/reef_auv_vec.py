@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 import pybullet
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 from numba import njit
 from pybullet_utils.bullet_client import BulletClient
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
@@ -370,13 +369,7 @@ class ReefAUVVecEnv(BatchedVecEnv):
         self._actions = self._check_actions(actions, ACTIONS, "ReefAUV-v0")
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._closed:
-            raise RuntimeError("step() called on a closed ReefAUVVecEnv")
-        if self._needs_reset:
-            raise ResetNeeded("ReefAUVVecEnv.step_wait() called before reset(): call reset() first")
-        if self._actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
-        actions, self._actions = self._actions, None
+        actions = self._pending_actions()
         index = self._active
         ended = self._ended.copy()
         rewards = np.zeros(self.num_envs)

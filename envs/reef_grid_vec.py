@@ -13,7 +13,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium.error import ResetNeeded
 from numba import njit
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
@@ -352,15 +351,7 @@ class ReefGridVecEnv(BatchedVecEnv):
         self._actions = self._check_actions(actions, ReefGridEnv.ACTION_NAMES, "ReefGrid")
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._closed:
-            raise RuntimeError("step() called on a closed ReefGridVecEnv")
-        if self._needs_reset:
-            raise ResetNeeded(
-                "ReefGridVecEnv.step_wait() called before reset(): call reset() first"
-            )
-        if self._actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
-        actions, self._actions = self._actions, None
+        actions = self._pending_actions()
         index, t = self._active, self.template
         n = self.num_envs
         rewards = np.zeros(n, dtype=np.float32)
