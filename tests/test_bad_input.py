@@ -277,4 +277,3 @@ def test_reef_experiment_stops_with_one_line(tmp_path, capsys, argv, message):
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and "error: " in err[0] and message in err[0], err
     assert not list((tmp_path / "out").glob("runs/*/*")), "nothing may run"
-

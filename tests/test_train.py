@@ -289,8 +289,12 @@ def test_checkpoints_are_complete_or_skipped_and_old_buffers_go(tmp_path, capsys
     model.learn(300, callback=callback)
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == [
-        "rl_model_100_steps.json", "rl_model_100_steps.zip", "rl_model_200_steps.json",
-        "rl_model_200_steps.zip", "rl_model_300_steps.json", "rl_model_300_steps.zip",
+        "rl_model_100_steps.json",
+        "rl_model_100_steps.zip",
+        "rl_model_200_steps.json",
+        "rl_model_200_steps.zip",
+        "rl_model_300_steps.json",
+        "rl_model_300_steps.zip",
         "rl_model_replay_buffer_300_steps.pkl",
     ]  # fmt: skip  (no .tmp left; only the newest buffer)
     manifest = json.loads((tmp_path / "rl_model_300_steps.json").read_text())
