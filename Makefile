@@ -55,6 +55,7 @@ bench: install
 	$(PY) bench/auv_physics.py
 	$(PY) bench/moe_memory.py
 	$(PY) bench/pipeline_speed.py
+	$(PY) bench/subproc_batches.py
 	$(PY) bench/onboard.py
 
 clean:
