@@ -77,11 +77,24 @@ def scalar_tags(tb_dir: Path) -> set[str]:
     return tags
 
 
-@pytest.mark.parametrize("vec_env", ["dummy", "subproc"])
-def test_cddqn_trains_the_grid_on_its_batched_env_unless_told_otherwise(tmp_path, vec_env):
+TWO_WRAPPERS = [
+    "reef_sb3.ContextObservation",
+    {"gymnasium.wrappers.ClipReward": {"min_reward": -1000.0, "max_reward": 1000.0}},
+]
+
+
+@pytest.mark.parametrize(
+    "vec_env, wrappers, batched",
+    [("dummy", None, True), ("subproc", None, False), ("dummy", TWO_WRAPPERS, False)],
+)
+def test_cddqn_trains_the_grid_on_its_batched_env_unless_told_otherwise(
+    tmp_path, vec_env, wrappers, batched
+):
     """rl_zoo3's default DummyVecEnv of grid envs becomes the bitwise-equal ReefGridVecEnv:
-    one monitor file for both sub-envs; another vec env class keeps rl_zoo3's envs."""
-    config = write_config(tmp_path, "ddqn")
+    one monitor file for both sub-envs; another vec env class, or wrappers it cannot stand
+    for, keep rl_zoo3's envs."""
+    changes = {} if wrappers is None else {"env_wrapper": wrappers, "callback": []}
+    config = write_config(tmp_path, "ddqn", **changes)
     done = reef_train(
         tmp_path, "--algo", "ddqn", "--env", ENV, "-conf", str(config), "--seed", "3",
         "--vec-env", vec_env, "-params", "n_envs:2",
@@ -89,7 +102,7 @@ def test_cddqn_trains_the_grid_on_its_batched_env_unless_told_otherwise(tmp_path
     assert done.returncode == 0, done.stderr[-3000:]
     run = tmp_path / "logs" / "ddqn" / f"{ENV}_1"
     monitors = sorted(p.name for p in run.glob("*.monitor.csv"))
-    if vec_env == "dummy":
+    if batched:
         assert monitors == ["0.monitor.csv"]
         header = json.loads((run / "0.monitor.csv").read_text().splitlines()[0][1:])
         assert header["env_id"] == ENV

@@ -326,7 +326,8 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
           ``i``, seeded ``seed + i``), each in ``ContextObservation``;
         - an env id whose batched env is bitwise its single env (the grid toy,
           :data:`reef_sb3.vec_env.BATCHED_ENVS`), in the default ``DummyVecEnv`` with
-          ``ContextObservation`` or no wrapper and no other vec-env layer: that batched env
+          ``ContextObservation`` (with its kwargs) or no wrapper and no other vec-env layer
+          (several wrappers, another wrapper or vec env class: rl_zoo3's envs): that batched env
           (:func:`reef_sb3.vec_env.make_batched_vec_env`), the same episodes at a fraction of
           the cost; the episode log is one ``0.monitor.csv`` for all sub-envs (rl_zoo3's name
           for its first env's).
@@ -350,7 +351,10 @@ class ReefExperimentManager(TuningMixin, ExperimentManager):
         kind = batched_env(self.env_name.gym_id, ContextObservation, env_kwargs) if plain else None
         if kind is None or not kind.exact:
             return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
-        wrapper, wrapper_kwargs = wrapper_of(self.env_name.gym_id, env_kwargs, self.env_wrapper)
+        try:
+            wrapper, wrapper_kwargs = wrapper_of(self.env_name.gym_id, env_kwargs, self.env_wrapper)
+        except (TypeError, ValueError):  # several wrappers, or one that cannot be rebuilt
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
         if batched_env(self.env_name.gym_id, wrapper, env_kwargs) is None:
             return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
         return make_batched_vec_env(
