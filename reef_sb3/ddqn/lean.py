@@ -16,7 +16,7 @@ These helpers do the same arithmetic with fewer dispatches and no host synchroni
   reading and writing the optimizer's own state (its ``state_dict`` format is unchanged; to
   rounding).
 - :class:`ReplaySampler`: ``ReplayBuffer.sample`` and ``NStepReplayBuffer.sample`` (the same
-  random draws, the same batch, bitwise; n-step returns by the compiled gather of
+  random draws, the same batch, bitwise; n-step returns by the compiled sums of
   :mod:`reef_sb3.ddqn.n_step`) into preallocated arrays, with observations and next
   observations stacked in one tensor.
 - :class:`LeanQPolicy`: a mixin for SB3's DQN policies whose ``set_training_mode`` sets the
@@ -41,7 +41,7 @@ from torch.nn import functional as F
 from torch.optim import optimizer as optim_module
 
 from reef_sb3.ddqn.compact import CompactNStepReplayBuffer, CompactReplayBuffer
-from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
+from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_sums
 
 __all__ = [
     "FusedAdam",
@@ -420,13 +420,7 @@ class ReplaySampler:
         if buf.n_envs > 1:  # (with one env, SB3's randint(0, 1) draws nothing from the RNG)
             flat = flat * buf.n_envs + np.random.randint(0, high=buf.n_envs, size=(n,))  # noqa: NPY002
         obs, next_obs, actions, rewards, dones, timeouts = self._flat_views()
-        if self._stored_obs is None:
-            obs.take(flat, axis=0, out=self._obs_halves[0])
-            next_obs.take(flat, axis=0, out=self._obs_halves[1])
-        else:  # gathered in the storage dtype, then cast (exact: integral values)
-            obs.take(flat, axis=0, out=self._stored_obs[:n])
-            next_obs.take(flat, axis=0, out=self._stored_obs[n:])
-            np.copyto(self._obs, self._stored_obs)
+        self._gather(obs, next_obs, flat, flat)
         actions.take(flat, axis=0, out=self._actions)
         rewards.take(flat, axis=0, out=self._rewards)
         dones.take(flat, axis=0, out=self._bootstrap)
@@ -438,17 +432,35 @@ class ReplaySampler:
         np.multiply(self._bootstrap, gamma, out=self._bootstrap)
         return self._tensors
 
+    def _gather(
+        self, obs: np.ndarray, next_obs: np.ndarray, rows: np.ndarray, next_rows: np.ndarray
+    ) -> None:
+        """The observation rows ``rows`` and next-observation rows ``next_rows`` of the flat
+        views into the batch's two halves (through the storage dtype, then cast: exact for
+        a compact buffer's integral values)."""
+        n = self.batch_size
+        if self._stored_obs is None:
+            obs.take(rows, axis=0, out=self._obs_halves[0])
+            next_obs.take(next_rows, axis=0, out=self._obs_halves[1])
+        else:
+            obs.take(rows, axis=0, out=self._stored_obs[:n])
+            next_obs.take(next_rows, axis=0, out=self._stored_obs[n:])
+            np.copyto(self._obs, self._stored_obs)
+
     def _sample_n_step(self, rows: np.ndarray) -> tuple[th.Tensor, ...]:
         """The n-step batch of ``NStepReplayBuffer._get_samples(rows)``: ``rewards`` are the
         n-step returns and ``bootstrap = (1 - done) * gamma^m`` (``m`` steps summed)."""
         buf = self.buffer
         cols = np.random.randint(0, buf.n_envs, size=rows.shape)  # noqa: NPY002  (as SB3)
         reward_discounts, bootstrap_discounts, dones, discounts = self._n_step  # type: ignore[misc]
-        n_step_gather(
-            rows, cols, (buf.pos - 1) % buf.buffer_size, buf.observations, buf.next_observations,
-            buf.actions, buf.rewards, buf.dones, buf.timeouts, reward_discounts,
-            bootstrap_discounts, *self._obs_halves, self._actions, self._rewards, dones, discounts,
+        last = np.empty_like(rows)
+        n_step_sums(
+            rows, cols, (buf.pos - 1) % buf.buffer_size, buf.rewards, buf.dones, buf.timeouts,
+            reward_discounts, bootstrap_discounts, last, self._rewards, dones, discounts,
         )  # fmt: skip
+        obs, next_obs, actions = self._flat_views()[:3]
+        self._gather(obs, next_obs, rows * buf.n_envs + cols, last * buf.n_envs + cols)
+        actions.take(rows * buf.n_envs + cols, axis=0, out=self._actions)
         # SB3's target: rewards + (1 - dones) * discounts * Q'
         np.subtract(1, dones, out=self._bootstrap)
         np.multiply(self._bootstrap, discounts, out=self._bootstrap)

@@ -1,8 +1,10 @@
-"""SB3's n-step replay sampling (``NStepReplayBuffer._get_samples``) as one compiled gather.
+"""SB3's n-step replay sampling (``NStepReplayBuffer._get_samples``): the sums in one compiled
+pass.
 
 SB3 computes a batch's n-step returns with about twenty NumPy calls on ``(batch, n)`` arrays
 (~90 µs for a batch of 64, more than the gradient step of a 2 × 128 network); this kernel
-computes the same batch, bitwise, in one pass. For each sampled row ``b`` of env column
+(:func:`n_step_sums`) computes the same returns, dones and discounts, bitwise, in one pass,
+and the callers gather the rows it names with NumPy. For each sampled row ``b`` of env column
 ``e`` it follows SB3:
 
 - the transition at ``pos - 1`` ends the data: while sampling it counts as truncated unless
@@ -21,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["MAX_N_STEPS", "discount_tables", "n_step_gather"]
+__all__ = ["MAX_N_STEPS", "discount_tables", "n_step_sums"]
 
 
 def discount_tables(gamma: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -33,7 +35,7 @@ def discount_tables(gamma: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]
 
 
 MAX_N_STEPS = 128
-"""The largest ``n_steps`` :func:`n_step_gather` sums as NumPy does (its pairwise block)."""
+"""The largest ``n_steps`` :func:`n_step_sums` sums as NumPy does (its pairwise block)."""
 
 
 @njit(cache=True)
@@ -65,35 +67,34 @@ def _numpy_sum(a: np.ndarray) -> np.float32:
 
 
 @njit(cache=True)
-def n_step_gather(
+def n_step_sums(
     rows: np.ndarray,
     cols: np.ndarray,
     last_valid: int,
-    observations: np.ndarray,
-    next_observations: np.ndarray,
-    actions: np.ndarray,
     rewards: np.ndarray,
     dones: np.ndarray,
     timeouts: np.ndarray,
     reward_discounts: np.ndarray,
     bootstrap_discounts: np.ndarray,
-    obs_out: np.ndarray,
-    next_obs_out: np.ndarray,
-    actions_out: np.ndarray,
+    last_out: np.ndarray,
     returns_out: np.ndarray,
     dones_out: np.ndarray,
     discounts_out: np.ndarray,
 ) -> None:
-    """The n-step samples of rows ``rows`` (M,) in env columns ``cols`` (M,) of an SB3 replay
-    buffer's arrays, written into the ``*_out`` arrays (module docstring).
+    """The n-step returns, dones and bootstrap discounts of rows ``rows`` (M,) in env columns
+    ``cols`` (M,) of an SB3 replay buffer's arrays (module docstring), and the row of each
+    sample's last step, ``b + k*`` (wrapped), whose next observation the sample bootstraps from.
+
+    The observation, next-observation and action rows are left to the caller: NumPy's gathers
+    of them (``observations[rows, cols]``, ``next_observations[last_out, cols]``,
+    ``actions[rows, cols]``) are faster than a row-by-row copy here (random rows of large
+    arrays: more loads in flight).
 
     :param last_valid: the buffer's row ``pos - 1`` (``buffer_size - 1`` when ``pos`` is 0).
-    :param observations: ``(buffer_size, n_envs, d)``, also ``next_observations``, any
-        numeric dtype (written to ``obs_out`` (M, d) as its dtype, float32 for SB3).
-    :param actions: ``(buffer_size, n_envs, action_dim)``; ``actions_out`` (M, action_dim).
     :param rewards: ``(buffer_size, n_envs)`` float32, also ``dones`` and ``timeouts``.
     :param reward_discounts: ``bootstrap_discounts``: the tables of :func:`discount_tables`
         (``n_steps`` at most :data:`MAX_N_STEPS`).
+    :param last_out: ``(M,)`` int64: the rows of the last steps.
     :param returns_out: ``(M, 1)`` float32, also ``dones_out`` and ``discounts_out``.
     """
     size = rewards.shape[0]
@@ -121,6 +122,4 @@ def n_step_gather(
         if i == last_valid and dones[i, e] == 0:
             timeout = one
         dones_out[j, 0] = dones[i, e] * (one - timeout)
-        obs_out[j] = observations[b, e]
-        next_obs_out[j] = next_observations[i, e]
-        actions_out[j] = actions[b, e]
+        last_out[j] = i

@@ -15,7 +15,7 @@ from stable_baselines3.common.type_aliases import (
 from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
 
 from reef_sb3.ddqn.compact import CompactStorage
-from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_gather
+from reef_sb3.ddqn.n_step import MAX_N_STEPS, discount_tables, n_step_sums
 
 __all__ = ["ExpertReplayBuffer"]
 
@@ -148,8 +148,8 @@ class ExpertReplayBuffer(CompactStorage, ReplayBuffer):
     def _n_step_samples(
         self, batch_inds: np.ndarray, env: VecNormalize | None
     ) -> ReplayBufferSamples:
-        """SB3's ``NStepReplayBuffer._get_samples`` with one env index per expert row: by the
-        compiled gather of :mod:`reef_sb3.ddqn.n_step` (bitwise SB3's arithmetic) unless a
+        """SB3's ``NStepReplayBuffer._get_samples`` with one env index per expert row: the sums
+        by :mod:`reef_sb3.ddqn.n_step`'s compiled pass (bitwise SB3's arithmetic) unless a
         ``VecNormalize`` normalises the rewards before they are summed."""
         if env is None and self.n_steps <= MAX_N_STEPS:
             return self._gathered_n_step_samples(batch_inds)
@@ -194,26 +194,21 @@ class ExpertReplayBuffer(CompactStorage, ReplayBuffer):
         )
 
     def _gathered_n_step_samples(self, batch_inds: np.ndarray) -> ReplayBufferSamples:
-        """:meth:`_n_step_samples` without ``VecNormalize``, in one compiled call."""
+        """:meth:`_n_step_samples` without ``VecNormalize``: the sums in one compiled call
+        (:func:`~reef_sb3.ddqn.n_step.n_step_sums`), the rows by NumPy's gathers."""
         n, batch = batch_inds.shape
         rows = np.ascontiguousarray(batch_inds, dtype=np.int64).reshape(-1)
         cols = np.repeat(np.arange(n, dtype=np.int64), batch)
         reward_discounts, bootstrap_discounts = discount_tables(self.gamma, self.n_steps)
-        obs_dtype = (
-            self.observations.dtype if self._storage_dtype is None else self.observation_space.dtype
-        )
-        dim = self.observations.shape[2:]
-        obs = np.empty((n * batch, *dim), dtype=obs_dtype)
-        next_obs = np.empty_like(obs)
-        actions = np.empty((n * batch, *self.actions.shape[2:]), dtype=self.actions.dtype)
+        last = np.empty_like(rows)
         returns, dones, discounts = (np.empty((n * batch, 1), dtype=np.float32) for _ in range(3))
-        n_step_gather(
-            rows, cols, (self.pos - 1) % self.buffer_size, self.observations,
-            self.next_observations, self.actions, self.rewards, self.dones, self.timeouts,
-            reward_discounts, bootstrap_discounts, obs, next_obs, actions, returns, dones,
-            discounts,
+        n_step_sums(
+            rows, cols, (self.pos - 1) % self.buffer_size, self.rewards, self.dones,
+            self.timeouts, reward_discounts, bootstrap_discounts, last, returns, dones, discounts,
         )  # fmt: skip
-        data = (obs, actions, next_obs, dones, returns, discounts)
+        obs = self._observations(self.observations[rows, cols])
+        next_obs = self._observations(self.next_observations[last, cols])
+        data = (obs, self.actions[rows, cols], next_obs, dones, returns, discounts)
         return ReplayBufferSamples(
             *(self.to_torch(x.reshape(n, batch, *x.shape[1:]), copy=False) for x in data)
         )
