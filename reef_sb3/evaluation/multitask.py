@@ -60,10 +60,11 @@ ENV_SETTINGS: tuple[str, str, str] = ("env_kwargs", "wrapper", "wrapper_kwargs")
 """The evaluator arguments that say how its envs are built."""
 
 BATCHED_BATCH_SIZE = 256
-"""Default ``batch_size`` with the batched ``ReefAUV-v0`` env: measured on the paper's protocol
-(37 tasks x 25 episodes, a policy that circles until the step limit), 256 vehicles at a time
-evaluate 1.3x faster than all 925 at once (frozen sub-envs still return an info each step;
-with the former PyBullet engine, 111 to 370 evaluated equally fast and 925 1.7x slower)."""
+"""Default ``batch_size`` with a batched env. Measured with ``ReefAUV-v0``'s on the paper's
+protocol (37 tasks x 25 episodes, a policy that circles until the step limit): 256 vehicles
+at a time evaluate 1.3x faster than all 925 at once (frozen sub-envs still return an info each
+step; with the former PyBullet engine, 111 to 370 evaluated equally fast and 925 1.7x slower).
+The grids' protocol (6 tasks x 25 episodes) fits in one batch."""
 
 
 def tag_name(task_name: str) -> str:
