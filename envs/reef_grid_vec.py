@@ -344,7 +344,7 @@ class ReefGridVecEnv(BatchedVecEnv):
         observe_grids(
             self._active, self._cells, self._pos, self._dirs, self._view_x, self._view_y, self._obs
         )
-        self.reset_infos = [self._info(i, 0) for i in range(self.num_envs)]
+        self.reset_infos = self._infos(list(range(self.num_envs)), failures=False)
         return self._obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -368,14 +368,12 @@ class ReefGridVecEnv(BatchedVecEnv):
         truncated = ~terminated & (self._steps >= self.max_steps) & ~ended
         dones = terminated | truncated | ended
         truncated_list = truncated.tolist()
-        infos: list[dict[str, Any]] = []
+        infos = self._infos(list(range(n)), failures=True)
         for i, frozen in enumerate(ended.tolist()):
             if frozen:
-                infos.append(dict(self._frozen_infos[i]))
-                continue
-            info = self._info(i, int(self._failures[i]))
-            info["TimeLimit.truncated"] = truncated_list[i]
-            infos.append(info)
+                infos[i] = dict(self._frozen_infos[i])
+            else:
+                infos[i]["TimeLimit.truncated"] = truncated_list[i]
         finished = np.flatnonzero(dones & ~ended)
         for i in finished.tolist():
             infos[i]["terminal_observation"] = self._obs[i].copy()
@@ -387,8 +385,9 @@ class ReefGridVecEnv(BatchedVecEnv):
                     finished, self._cells, self._pos, self._dirs, self._view_x, self._view_y,
                     self._obs,
                 )  # fmt: skip
-                for i in finished.tolist():
-                    self.reset_infos[i] = self._info(i, 0)
+                done_list = finished.tolist()
+                for i, info in zip(done_list, self._infos(done_list, False), strict=True):
+                    self.reset_infos[i] = info
             else:
                 for i in finished.tolist():
                     frozen_info = {k: v for k, v in infos[i].items() if k != "terminal_observation"}
@@ -441,14 +440,22 @@ class ReefGridVecEnv(BatchedVecEnv):
         self._success[i] = False
         self._failures[i] = 0
 
-    def _info(self, i: int, failure: int) -> dict[str, Any]:
-        return {
-            "task": self._task_names[i],
-            "found": int(self._found[i]),
-            "n_targets": int(self._n_targets[i]),
-            "is_success": bool(self._success[i]),
-            "failure_reason": FAILURE_REASONS[failure],
-        }
+    def _infos(self, index: list[int], failures: bool) -> list[dict[str, Any]]:
+        """``ReefGridEnv``'s infos of the sub-envs ``index``: this step's failure reasons if
+        ``failures``, else none (a reset). The arrays are read as lists once, not per entry."""
+        found, targets = self._found.tolist(), self._n_targets.tolist()
+        success, codes = self._success.tolist(), self._failures.tolist()
+        names = self._task_names
+        return [
+            {
+                "task": names[i],
+                "found": found[i],
+                "n_targets": targets[i],
+                "is_success": success[i],
+                "failure_reason": FAILURE_REASONS[codes[i] if failures else 0],
+            }
+            for i in index
+        ]
 
 
 def _picture_cells(picture: Sequence[str], pad: int) -> np.ndarray:
