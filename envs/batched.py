@@ -17,7 +17,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from reef_sb3.tasks import Task, TaskSampler
 
-__all__ = ["BatchedVecEnv", "check_n_envs", "checked", "per_env_tasks"]
+__all__ = ["BatchedVecEnv", "check_n_envs", "checked", "per_env_seeds", "per_env_tasks"]
 
 
 def check_n_envs(n_envs: Any) -> int:
@@ -33,6 +33,21 @@ def checked(check: Any, value: Any, name: str) -> Any:
         return check(value)
     except ValueError as exc:
         raise ValueError(f"{name}: {exc}") from exc
+
+
+def per_env_seeds(seeds: Sequence[Any], n: int, caller: str) -> list[int]:
+    """``seeds`` as N Python ints, one per sub-env.
+
+    :raises ValueError: not ``n`` of them (the message names ``caller``).
+    :raises TypeError: one that is not an integer (a bool is not).
+    """
+    seeds = list(seeds)
+    if len(seeds) != n:
+        raise ValueError(f"{caller} needs {n} seeds (one per sub-env), got {len(seeds)}")
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int | np.integer):
+            raise TypeError(f"seeds must be integers, got {s!r}")
+    return [int(s) for s in seeds]
 
 
 def per_env_tasks(
@@ -109,15 +124,7 @@ class BatchedVecEnv(VecEnv):
         """
         if seed is None or (isinstance(seed, int | np.integer) and not isinstance(seed, bool)):
             return super().seed(None if seed is None else int(seed))
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(
-                f"seed needs {self.num_envs} seeds (one per sub-env), got {len(seeds)}"
-            )
-        for s in seeds:
-            if isinstance(s, bool) or not isinstance(s, int | np.integer):
-                raise TypeError(f"seeds must be integers, got {s!r}")
-        self._seeds = [int(s) for s in seeds]
+        self._seeds = per_env_seeds(seed, self.num_envs, "seed")
         return self._seeds
 
     def _rng(self, i: int, seed: int | None = None) -> np.random.Generator:

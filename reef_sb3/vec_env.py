@@ -27,6 +27,7 @@ from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from reef_sb3.envs.batched import per_env_seeds
 from reef_sb3.tasks import Task
 from reef_sb3.wrappers import ContextObservation, VecContextObservation
 
@@ -280,15 +281,8 @@ def seed_each(venv: VecEnv, seeds: Sequence[int]) -> None:
     :raises ValueError: ``len(seeds) != venv.num_envs``.
     :raises TypeError: a seed that is not an integer.
     """
-    seeds = list(seeds)
-    if len(seeds) != venv.num_envs:
-        raise ValueError(
-            f"seed_each needs {venv.num_envs} seeds (one per sub-env), got {len(seeds)}"
-        )
-    for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, int | np.integer):
-            raise TypeError(f"seeds must be integers, got {s!r}")
+    checked_seeds = per_env_seeds(seeds, venv.num_envs, "seed_each")
     base = venv
     while isinstance(base, VecEnvWrapper):
         base = base.venv
-    base._seeds = [int(s) for s in seeds]
+    base._seeds = checked_seeds
