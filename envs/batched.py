@@ -103,6 +103,8 @@ class BatchedVecEnv(VecEnv):
     _closed: bool
     _needs_reset: bool
     _actions: np.ndarray | None
+    _ended: np.ndarray
+    _active: np.ndarray
     spec: EnvSpec | None = None
     """The registered spec of the env id whose single envs this stands for (set by
     :func:`reef_sb3.vec_env.make_batched_vec_env`; SB3's ``VecMonitor`` logs its id), or None."""
@@ -192,7 +194,27 @@ class BatchedVecEnv(VecEnv):
         """The sub-envs are not Gymnasium envs, so no wrapper: all ``False``."""
         return [False] * len(self._get_indices(indices))
 
-    # --- checks -------------------------------------------------------------------------------
+    # --- reset and step -------------------------------------------------------------------------
+    @abstractmethod
+    def _reset_one(self, i: int, seed: int | None, options: dict[str, Any] | None) -> None:
+        """Reset sub-env ``i`` (its single env's ``reset(seed=seed, options=options)`` up to
+        the observation)."""
+
+    def _reset_all(self) -> np.ndarray:
+        """Reset every sub-env with the seeds of :meth:`seed` and the options of
+        ``set_options`` (used once, as SB3's ``DummyVecEnv``), un-freezing frozen ones;
+        return the indices of all sub-envs, to observe."""
+        if self._closed:
+            raise RuntimeError(f"reset() called on a closed {type(self).__name__}")
+        for i in range(self.num_envs):
+            self._reset_one(i, self._seeds[i], self._options[i])
+        self._reset_seeds()
+        self._reset_options()
+        self._needs_reset = False
+        self._ended[:] = False
+        self._active = np.arange(self.num_envs)
+        return self._active
+
     def _pending_actions(self) -> np.ndarray:
         """The actions of ``step_async``, once ``step_wait`` may run: not closed, reset since
         built, ``step_async`` called (else the error that says which)."""

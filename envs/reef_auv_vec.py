@@ -352,17 +352,9 @@ class ReefAUVVecEnv(BatchedVecEnv):
     def reset(self) -> np.ndarray:
         """Reset every sub-env (un-freezing frozen ones), with the seeds of :meth:`seed` and
         the options of :meth:`set_options` if given; return the (N, 43) observations."""
-        if self._closed:
-            raise RuntimeError("reset() called on a closed ReefAUVVecEnv")
-        self.fleet.wake()
-        for i in range(self.num_envs):
-            self._reset_one(i, self._seeds[i], self._options[i])
-        self._reset_seeds()
-        self._reset_options()
-        self._needs_reset = False
-        self._ended[:] = False
-        self._active = np.arange(self.num_envs)
-        self.reset_infos = self._observe_reset(self._active)
+        if not self._closed:
+            self.fleet.wake()
+        self.reset_infos = self._observe_reset(self._reset_all())
         return self.config.observation(self._obs)
 
     def step_async(self, actions: np.ndarray) -> None:

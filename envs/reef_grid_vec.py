@@ -332,17 +332,9 @@ class ReefGridVecEnv(BatchedVecEnv):
     def reset(self) -> np.ndarray:
         """Reset every sub-env (un-freezing frozen ones), with the seeds of :meth:`seed` and
         the options of :meth:`set_options` if given; return the (N, V*V*7 + 4) observations."""
-        if self._closed:
-            raise RuntimeError("reset() called on a closed ReefGridVecEnv")
-        for i in range(self.num_envs):
-            self._reset_one(i, self._seeds[i], self._options[i])
-        self._reset_seeds()
-        self._reset_options()
-        self._needs_reset = False
-        self._ended[:] = False
-        self._active = np.arange(self.num_envs)
+        index = self._reset_all()
         observe_grids(
-            self._active, self._cells, self._pos, self._dirs, self._view_x, self._view_y, self._obs
+            index, self._cells, self._pos, self._dirs, self._view_x, self._view_y, self._obs
         )
         self.reset_infos = self._infos(list(range(self.num_envs)), failures=False)
         return self._obs.copy()
