@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+import pickle
 import re
 
 import numpy as np
@@ -277,3 +279,88 @@ def test_resolve_tasks_unknown_name_and_type():
         resolve_tasks(42, 6)
     with pytest.raises(ValueError, match="empty"):
         resolve_tasks([], 6)
+
+
+# ------------------------------------------------------------------------------------------
+# The package reef_sb3.tasks (formerly the module reef_sb3/tasks.py)
+# ------------------------------------------------------------------------------------------
+SUBMODULES = ["contexts", "task", "auv", "builtin", "resolve"]
+DYNAMIC_OPTIONS = {"tau": 30.0, "sigma": 0.25}  # reef_auv/dynamic's current variation
+
+# A Task pickled by the former module, written opcode by opcode (protocol 2's NEWOBJ, the
+# rest protocol 0's text opcodes): the class as the global ``reef_sb3.tasks Task``, then the
+# state __setstate__ reads (name, context as a list of floats, options).
+OLD_TASK_PICKLE = (
+    b"\x80\x02creef_sb3.tasks\nTask\n)\x81"  # reef_sb3.tasks.Task.__new__(Task)
+    b"}(Vname\nVnorth/red\n"
+    b"Vcontext\n(F0.0\nF0.5\nF0.0\nF1.0\nF0.0\nF0.0\nF0.0\nl"
+    b"Voptions\n}(Vcurrent_variation\n}(Vtau\nF30.0\nVsigma\nF0.25\nuuu"
+    b"b."  # BUILD: Task.__setstate__(state); STOP
+)
+
+
+def test_a_pickle_written_by_hand_with_the_former_class_path_loads():
+    task = pickle.loads(OLD_TASK_PICKLE)
+    expected = Task("north/red", [0, 0.5, 0, 1, 0, 0, 0], {"current_variation": DYNAMIC_OPTIONS})
+    assert type(task) is Task and task == expected
+    assert task.context.dtype == np.float32 and not task.context.flags.writeable
+    assert TaskSet("mine", [task]).get("north/red") is task
+
+
+@pytest.mark.parametrize("protocol", [2, pickle.HIGHEST_PROTOCOL])
+def test_pickles_that_name_the_former_module_still_load(monkeypatch, protocol):
+    """Objects pickled before the split name their classes ``reef_sb3.tasks.<name>``: pickle
+    them with the classes' ``__module__`` set back to ``reef_sb3.tasks``, then load them with
+    the classes as they are."""
+    import reef_sb3.tasks as tasks
+
+    grid = task_set("reef_grid/train")
+    objects = {
+        "task": Task("north/red", [0, 0.5, 0, 1, 0, 0, 0], {"current_variation": DYNAMIC_OPTIONS}),
+        "set": task_set(DYNAMIC),
+        "grid": grid,
+        "sampler": CurrentSampler(magnitude=(0.1, 0.4), organisms=["red", "all"]),
+        "checked": resolve_tasks(CurrentSampler(), 7),
+    }
+    classes = [Task, TaskSet, CurrentSampler, tasks._CheckedSampler]
+    for cls in classes:
+        monkeypatch.setattr(cls, "__module__", "reef_sb3.tasks")
+    payload = pickle.dumps(objects, protocol=protocol)
+    monkeypatch.undo()
+    assert all(cls.__module__.startswith("reef_sb3.tasks.") for cls in classes)
+    assert b"reef_sb3.tasks" in payload and b"reef_sb3.tasks." not in payload
+    loaded = pickle.loads(payload)
+
+    assert type(loaded["checked"]) is tasks._CheckedSampler
+    assert loaded["task"] == objects["task"] and loaded["task"].options == objects["task"].options
+    assert loaded["set"] == objects["set"] and loaded["set"].get("east/red").options
+    assert loaded["grid"] == grid and loaded["grid"].contexts.tolist() == grid.contexts.tolist()
+    for name in ("set", "sampler", "checked"):  # the same draws from the same seeds
+        assert loaded[name].sample(np.random.default_rng(3)) == objects[name].sample(
+            np.random.default_rng(3)
+        ), name
+    assert resolve_tasks(loaded["set"], 7) is loaded["set"]
+
+
+@pytest.mark.parametrize("module", SUBMODULES)
+def test_each_submodule_documents_and_defines_its_names(module):
+    """Each module of the package documents itself and defines what it exports; the package
+    re-exports all of it, and names every module in its docstring."""
+    import reef_sb3.tasks as tasks
+
+    mod = importlib.import_module(f"reef_sb3.tasks.{module}")
+    assert mod.__doc__ and mod.__all__
+    assert f":mod:`~reef_sb3.tasks.{module}`" in tasks.__doc__
+    for name in mod.__all__:
+        obj = getattr(mod, name)
+        if callable(obj):  # defined here, not imported from a sibling
+            assert obj.__module__ == mod.__name__, name
+        assert getattr(tasks, name) is obj, name
+
+
+def test_the_package_exports_its_modules_names_and_no_more():
+    import reef_sb3.tasks as tasks
+
+    names = [n for m in SUBMODULES for n in importlib.import_module(f"reef_sb3.tasks.{m}").__all__]
+    assert sorted(tasks.__all__) == sorted(names) and len(set(names)) == len(names)
+    assert tasks.task_set is task_set and tasks.available_task_sets() == available_task_sets()
