@@ -238,35 +238,47 @@ class ExactVecMonitor(VecMonitor):
                 extra_keys=info_keywords,
                 override_existing=override_existing,
             )
-        self._rewards: list[list[float]] = [[] for _ in range(self.num_envs)]
+        # Row i holds sub-env i's rewards of its running episode, in its first _lengths[i]
+        # entries (the columns double when full): one vectorised write per step instead of a
+        # Python list append per sub-env.
+        self._rewards = np.zeros((self.num_envs, 64), dtype=np.float64)
+        self._lengths = np.zeros(self.num_envs, dtype=np.int64)
+        self._rows = np.arange(self.num_envs)
+        self._frozen = np.zeros(self.num_envs, dtype=bool)  # until the next reset()
 
     def reset(self) -> VecEnvObs:
-        self._rewards = [[] for _ in range(self.num_envs)]
+        self._lengths[:] = 0
+        self._frozen[:] = False
         return super().reset()
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
+        if self._lengths.max() >= self._rewards.shape[1]:
+            self._rewards = np.concatenate([self._rewards, np.zeros_like(self._rewards)], axis=1)
+        # Frozen sub-envs' steps are written too but never reported (they come after their
+        # episode's end; the next reset() starts their rows anew).
+        self._rewards[self._rows, self._lengths] = rewards
+        self._lengths += 1
         new_infos = list(infos)
-        for i, (reward, done) in enumerate(zip(rewards.tolist(), dones.tolist(), strict=True)):
+        for i in np.flatnonzero(dones & ~self._frozen).tolist():
             if infos[i].get("frozen"):
+                self._frozen[i] = True
                 continue
-            episode = self._rewards[i]
-            episode.append(reward)
-            if done:
-                info = dict(infos[i])
-                episode_info = {
-                    "r": round(sum(episode), 6),
-                    "l": len(episode),
-                    "t": round(time.time() - self.t_start, 6),
-                }
-                for key in self.info_keywords:
-                    episode_info[key] = info[key]
-                info["episode"] = episode_info
-                self.episode_count += 1
-                self._rewards[i] = []
-                if self.results_writer:
-                    self.results_writer.write_row(episode_info)
-                new_infos[i] = info
+            info = dict(infos[i])
+            length = int(self._lengths[i])
+            episode_info = {  # Monitor's sum() of the episode's rewards as Python floats
+                "r": round(sum(self._rewards[i, :length].tolist()), 6),
+                "l": length,
+                "t": round(time.time() - self.t_start, 6),
+            }
+            for key in self.info_keywords:
+                episode_info[key] = info[key]
+            info["episode"] = episode_info
+            self.episode_count += 1
+            self._lengths[i] = 0
+            if self.results_writer:
+                self.results_writer.write_row(episode_info)
+            new_infos[i] = info
         return obs, rewards, dones, new_infos
 
 
