@@ -155,6 +155,59 @@ def test_actions_match_each_expert_on_a_mixed_batch(grid_moe):
     assert len(per_expert) > 1
 
 
+def test_greedy_batches_skip_the_experts_predict_with_their_exact_kernels(grid_moe, monkeypatch):
+    """A deterministic batch for lean DQN experts runs each expert's network on its rows
+    directly: the same argmax of the same Q-values as each expert's own ``predict`` of its
+    rows, without calling it; ``deterministic=False`` still goes through ``predict``."""
+    base = grid_observations(25, seed=3)
+    contexts = grid_moe.contexts
+    owner = np.random.default_rng(2).integers(len(contexts), size=base.shape[0])
+    batch = with_context(base, contexts[0])
+    batch[:, -contexts.shape[1] :] = contexts[owner]
+    expected = np.empty(batch.shape[0], dtype=np.int64)
+    for k in np.unique(owner):
+        rows = np.flatnonzero(owner == k)
+        expected[rows] = grid_moe.experts[k].predict(batch[rows], deterministic=True)[0]
+        with th.no_grad():  # and the argmax is of the expert's own Q-network
+            q = grid_moe.experts[k].q_net(th.as_tensor(batch[rows]))
+        np.testing.assert_array_equal(expected[rows], q.argmax(dim=1).numpy())
+
+    calls: list[int] = []
+
+    def counted(expert: Any) -> Any:
+        def predict(*args: Any, **kwargs: Any) -> Any:
+            calls.append(1)
+            return type(expert).predict(expert, *args, **kwargs)
+
+        return predict
+
+    for expert in grid_moe.experts:
+        monkeypatch.setattr(expert, "predict", counted(expert))
+    actions, _ = grid_moe.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(actions, expected)
+    assert actions.dtype == np.int64
+    # The instance attribute replaces DQN.predict: the mixture sees a custom predict and uses it.
+    assert len(calls) == len(np.unique(owner))
+    monkeypatch.undo()
+    calls.clear()
+    actions, _ = grid_moe.predict(batch, deterministic=True)
+    np.testing.assert_array_equal(actions, expected)
+    assert not calls
+
+
+def test_batched_dispatch_equals_row_by_row_dispatch():
+    moe = toy_moe([[0, 0], [2, 0], [0, 2]])
+    queries = [[0, 0], [1, 0], [1.2, 1.0], [5, -3], [1, 0], [0, 0], [0.2, 1.7], [1.2, 1.0]]
+    batch = np.stack([toy_obs(q) for q in queries])
+    row_by_row = [int(moe.dispatch_contexts(q)[0]) for q in queries]
+    assert moe.dispatch_indices(batch).tolist() == row_by_row == [0, 0, 1, 1, 0, 0, 2, 1]
+    exact = toy_moe([[0, 0], [2, 0]], dispatch="exact")
+    repeated = np.stack([toy_obs([2, 0]), toy_obs([0, 0]), toy_obs([2, 0]), toy_obs([3, 0])])
+    with pytest.raises(ValueError, match=r"no expert for the context \[3\.0, 0\.0\]"):
+        exact.dispatch_indices(repeated)
+    assert exact.dispatch_indices(repeated[:3]).tolist() == [1, 0, 1]
+
+
 def test_single_observation_has_dqn_shape(grid_moe):
     obs = with_context(grid_observations(1), grid_moe.contexts[2])[0]
     action, state = grid_moe.predict(obs, deterministic=True)

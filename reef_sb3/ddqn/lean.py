@@ -504,6 +504,17 @@ class LeanQPolicy:
         for module in modules:  # `training` is an instance attribute (set by Module.__init__)
             module.__dict__["training"] = mode
 
+    def greedy_net(self, obs_dim: int) -> MlpQ | None:
+        """The plain-MLP ``q_net`` (:class:`MlpQ`) whose ``greedy`` is this policy's
+        deterministic ``predict`` of NumPy observations ``(n, obs_dim)``, with the policy put in
+        eval mode as ``predict`` leaves it; ``None`` where ``predict`` takes another path."""
+        view = self._lean()
+        if view.greedy is None or view.obs_dim != obs_dim:
+            return None
+        if self.training:
+            self.set_training_mode(False)
+        return view.greedy
+
     def predict(
         self,
         observation: np.ndarray | dict[str, np.ndarray],

@@ -29,10 +29,13 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
+from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.utils import is_vectorized_observation
 
+from reef_sb3.ddqn.lean import LeanQPolicy, MlpQ
 from reef_sb3.moe.artefact import (
     EXPERT_ALGOS,
     FORMAT_NAME,
@@ -359,17 +362,27 @@ class MixtureOfExperts:
             )
         if not np.all(np.isfinite(ctx)):
             raise ValueError(f"contexts hold non-finite entries: {ctx.tolist()}")
+        if ctx.shape[0] > 1:  # a batch holds few distinct contexts (one per task): each once
+            rows = np.ascontiguousarray(ctx).view(np.dtype((np.void, 8 * ctx.shape[1])))[:, 0]
+            distinct, inverse = np.unique(rows, return_inverse=True)
+            if distinct.shape[0] < ctx.shape[0]:
+                indices = self._dispatch_rows(distinct.view(np.float64).reshape(-1, ctx.shape[1]))
+                return indices[inverse]  # (an unseen context raised with its own values)
+        return self._dispatch_rows(ctx)
+
+    def _dispatch_rows(self, ctx: np.ndarray) -> np.ndarray:
+        """:meth:`dispatch_contexts` of checked (batch, context_dim) float64 contexts."""
         diff = ctx[:, None, :] - self._contexts.astype(np.float64)[None]  # (batch, n_experts, d)
         if self._dispatch is DispatchRule.EXACT:
             match = np.all(np.abs(diff) <= EXACT_ATOL, axis=-1)  # (batch, n_experts)
             unseen = ~match.any(axis=1)
             if unseen.any():
-                row = int(np.flatnonzero(unseen)[0])
                 known = dict(zip(self.names, self._contexts.tolist(), strict=True))
                 raise ValueError(
-                    f"dispatch='exact': no expert for the context {ctx[row].tolist()} "
-                    f"(row {row}); training contexts: {known}. Use dispatch='nearest' to "
-                    "send unseen contexts to the nearest expert"
+                    f"dispatch='exact': no expert for the context "
+                    f"{ctx[int(np.flatnonzero(unseen)[0])].tolist()}; training contexts: "
+                    f"{known}. Use dispatch='nearest' to send unseen contexts to the nearest "
+                    "expert"
                 )
             return match.argmax(axis=1).astype(np.int64)
         distances = np.sqrt(np.square(diff).sum(axis=-1))  # (batch, n_experts)
@@ -403,7 +416,12 @@ class MixtureOfExperts:
         """Actions from the expert each observation's context selects (SB3's signature).
 
         Rows are grouped by expert, so each expert is called once per batch with the full
-        observations (context included) of its rows.
+        observations (context included) of its rows. For ``deterministic=True`` and experts
+        that are SB3 ``DQN``s (``reef_sb3.DDQN`` included) with a lean plain-MLP policy
+        (:meth:`reef_sb3.ddqn.lean.LeanQPolicy.greedy_net`) and flat observations, each
+        expert's network runs on its rows directly: the argmax its ``predict`` returns, from
+        the same kernels on the same rows, without ``predict``'s per-call work (the batched
+        evaluator calls this every step with up to hundreds of rows over 20 experts).
 
         :param observation: (obs_dim,) or (batch, obs_dim) array (context in the last
             ``context_dim`` entries), or a dict with a ``"context"`` entry (batched or not).
@@ -415,6 +433,58 @@ class MixtureOfExperts:
         """
         obs, contexts, vectorized = self._as_batch(observation)
         indices = self.dispatch_contexts(contexts)
+        nets = self._greedy_nets(obs) if deterministic else None
+        if nets is not None:
+            actions = self._greedy_actions(obs, indices, nets)
+        else:
+            actions = self._expert_actions(obs, indices, episode_start, deterministic)
+        self.last_expert_indices = indices
+        if not vectorized:
+            actions = actions.squeeze(axis=0)
+        return actions, None
+
+    def _greedy_nets(self, obs: Any) -> list[MlpQ] | None:
+        """Each expert's :meth:`LeanQPolicy.greedy_net` where every expert's deterministic
+        ``predict`` of the flat observations ``obs`` is its argmax (SB3 ``DQN.predict`` of a
+        lean plain-MLP policy); else None."""
+        if type(obs) is not np.ndarray:
+            return None
+        nets = []
+        for expert in self.experts:
+            policy = getattr(expert, "policy", None)
+            predict = getattr(getattr(expert, "predict", None), "__func__", None)
+            if predict is not DQN.predict or not isinstance(policy, LeanQPolicy):
+                return None
+            net = policy.greedy_net(obs.shape[1])
+            if net is None:
+                return None
+            nets.append(net)
+        return nets
+
+    @staticmethod
+    def _greedy_actions(obs: np.ndarray, indices: np.ndarray, nets: Sequence[MlpQ]) -> np.ndarray:
+        """(batch,) int64 greedy actions, each expert's network on its rows of ``obs`` (batch,
+        d): the rows and kernels of the experts' own ``predict``, without its per-call work."""
+        order = np.argsort(indices, kind="stable")  # each expert's rows, ascending
+        ends = np.append(np.flatnonzero(np.diff(indices[order])) + 1, order.size)
+        actions = np.empty(indices.shape[0], dtype=np.int64)
+        start = 0
+        with th._C._InferenceMode(True):  # th.inference_mode() without its context manager
+            for end in ends.tolist():
+                rows = order[start:end]
+                net = nets[int(indices[rows[0]])]
+                actions[rows] = net.greedy(th.as_tensor(obs[rows])).numpy()
+                start = end
+        return actions
+
+    def _expert_actions(
+        self,
+        obs: Any,
+        indices: np.ndarray,
+        episode_start: np.ndarray | None,
+        deterministic: bool,
+    ) -> np.ndarray:
+        """(batch, *action_shape) actions from each expert's ``predict`` on its rows."""
         starts = None if episode_start is None else np.asarray(episode_start).reshape(-1)
         actions: np.ndarray | None = None
         for expert_index in np.unique(indices):
@@ -434,10 +504,7 @@ class MixtureOfExperts:
                 actions = np.empty((indices.shape[0], *rows_actions.shape[1:]), rows_actions.dtype)
             actions[rows] = rows_actions
         assert actions is not None  # indices is never empty
-        self.last_expert_indices = indices
-        if not vectorized:
-            actions = actions.squeeze(axis=0)
-        return actions, None
+        return actions
 
     # -- size -------------------------------------------------------------------------------
     def parameter_count(self, include_target: bool = False) -> int:
