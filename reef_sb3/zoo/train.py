@@ -11,8 +11,7 @@ reef_sb3``; ``-conf zoo_configs/<algo>.yml`` when that file exists; ``--num-thre
 networks on a few cores are many times faster with one torch thread); ``--eval-freq -1``
 (rl_zoo3's single-task ``EvalCallback`` off: the configs' multi-task callback evaluates);
 ``--save-replay-buffer``. Exit status: 0 done, 2 bad input (one message), 130/143 stopped by
-SIGINT/SIGTERM after saving a checkpoint. The process keeps the heap memory it frees
-(:func:`reef_sb3.allocator.retain_freed_memory`: no page faults per update).
+SIGINT/SIGTERM after saving a checkpoint.
 """
 
 from __future__ import annotations
@@ -23,7 +22,6 @@ import os
 import sys
 from typing import Any, NoReturn
 
-from reef_sb3.allocator import retain_freed_memory
 from reef_sb3.safe_yaml import load_run_yaml
 from reef_sb3.zoo.manager import (
     ConfigError,
@@ -156,7 +154,6 @@ def _check_argv(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run ``reef-train``; return the exit status (see the module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    retain_freed_memory()
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--resume", metavar="RUN_DIR")
     ours, rest = pre.parse_known_args(argv)
