@@ -15,6 +15,10 @@ played two ways:
 * **new** -- :class:`reef_sb3.evaluation.MultiTaskEvaluator` (default batch: every episode of
   the protocol at once, all vehicles in one ``ReefAUVVecEnv``, one ``predict`` per step).
 
+One more row times the MoE's share of such a step: one ``MixtureOfExperts.predict`` of 256
+observations over 20 experts, against the same actions by every row's dispatch and each
+expert's own ``predict`` (:func:`mixture_predict`).
+
 Both are timed per evaluation with their envs already built (an evaluator builds them once
 per run and keeps them); the new path's first evaluation, which builds its vectorised env, is
 reported on its own row. The fixed-grid protocol (6 tasks x 25, untrained cDDQN 2 x 32) is
@@ -202,6 +206,53 @@ def physics_floor(n_envs: int = 222, steps: int = 30) -> dict[str, Any]:
     }
 
 
+def mixture_predict(batch: int = 256, repeats: int = 300) -> dict[str, Any]:
+    """One batched ``MixtureOfExperts.predict`` of the AUV protocol (20 untrained 2 x 128
+    ``DDQN`` experts, ``batch`` observations whose contexts are drawn from the 37 tasks), as
+    the evaluator calls it every step: each distinct context dispatched once and each lean
+    expert's network on its rows (new) against every row's dispatch and each expert's own
+    ``predict`` on its rows (old: the path before, and the one other experts take). Equal
+    actions are asserted."""
+    from reef_sb3.moe import MixtureOfExperts
+
+    train, test = task_set("reef_auv/train"), task_set("reef_auv/test")
+    env = ContextObservation(gym.make("ReefAUV-v0", tasks="reef_auv/train"))
+    net = {"net_arch": [128, 128]}
+    experts = [
+        (task, DDQN("MlpPolicy", env, policy_kwargs=net, buffer_size=1, seed=i))
+        for i, task in enumerate(train)
+    ]
+    env.close()
+    mixture = MixtureOfExperts(experts)
+    rng = np.random.default_rng(0)
+    contexts = np.stack([t.context for t in [*train, *test]])
+    obs = np.concatenate(
+        [rng.normal(size=(batch, 43)), contexts[rng.integers(len(contexts), size=batch)]], axis=1
+    ).astype(np.float32)
+    indices = mixture.dispatch_contexts(obs[:, -contexts.shape[1] :])
+
+    def old() -> np.ndarray:  # every row's distances (no grouping of equal contexts), predict
+        every_row = mixture._dispatch_rows(obs[:, -contexts.shape[1] :].astype(np.float64))
+        return mixture._expert_actions(obs, every_row, None, True)
+
+    def new() -> np.ndarray:
+        return mixture.predict(obs, deterministic=True)[0]
+
+    np.testing.assert_array_equal(old(), new())
+    old_s, new_s = [], []
+    for _ in range(3):  # alternating, best of each
+        old_s.append(_timed(lambda: [old() for _ in range(repeats)])[0] / repeats)
+        new_s.append(_timed(lambda: [new() for _ in range(repeats)])[0] / repeats)
+    return {
+        "name": f"AUV MoE predict, {batch} observations, 20 experts",
+        "value": 1e6 * min(new_s),
+        "unit": "us",
+        "reference": f"every row dispatched, each expert's predict on its rows "
+        f"({len(np.unique(indices))} experts called): {1e6 * min(old_s):.0f} us; equal actions",
+        "ratio": min(old_s) / min(new_s),
+    }
+
+
 def _ddqn(env_id: str, tasks: str, net_arch: list[int]) -> DDQN:
     env = ContextObservation(gym.make(env_id, tasks=tasks))
     model = DDQN("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, buffer_size=1, seed=0)
@@ -232,6 +283,7 @@ def measure(quick: bool = False) -> list[dict[str, Any]]:
         _ddqn("ReefGrid-Fixed-v0", grid[0], [32, 32]), PAPER_EPISODES, PAPER_EPISODES, repeats,
     )  # fmt: skip
     rows.append(physics_floor())
+    rows.append(mixture_predict())
     return rows
 
 
