@@ -255,10 +255,10 @@ class ExactVecMonitor(VecMonitor):
         obs, rewards, dones, infos = self.venv.step_wait()
         if self._lengths.max() >= self._rewards.shape[1]:
             self._rewards = np.concatenate([self._rewards, np.zeros_like(self._rewards)], axis=1)
-        # Frozen sub-envs' steps are written too but never reported (they come after their
-        # episode's end; the next reset() starts their rows anew).
+        # A frozen sub-env's reward (0) is written too, over one cell, and never reported (it
+        # comes after its episode's end; the next reset() starts its row anew).
         self._rewards[self._rows, self._lengths] = rewards
-        self._lengths += 1
+        self._lengths += ~self._frozen
         new_infos = list(infos)
         for i in np.flatnonzero(dones & ~self._frozen).tolist():
             if infos[i].get("frozen"):

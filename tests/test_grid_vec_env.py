@@ -257,6 +257,42 @@ def test_bad_steps_and_a_layout_without_balls_of_interest():
         venv.reset()
 
 
+def test_exact_vec_monitor_reports_monitors_episodes_however_long_and_once_when_frozen():
+    """Episodes of up to 150 steps (more than the monitor's first 64 columns of rewards) over
+    400 steps with auto-reset, then one episode each with frozen sub-envs stepped on: every
+    ``info["episode"]`` is what SB3's ``Monitor`` around each single env reports."""
+    kwargs = {"max_steps": 150}
+    contexts = [np.eye(6)[k] for k in range(3)]
+    batched = make_batched_vec_env("ReefGrid-Random-v0", 3, contexts, seed=4, env_kwargs=kwargs)
+    single = DummyVecEnv(
+        [
+            lambda c=c: Monitor(ContextObservation(gym.make(GRID, context=c, **kwargs)))
+            for c in contexts
+        ]
+    )
+    single.seed(4)  # sub-env i: seed 4 + i, as the batched env's
+    batched.reset(), single.reset()
+    rng = np.random.default_rng(5)
+    reported = {"batched": [], "single": []}
+    for _ in range(400):
+        actions = rng.choice(3, size=3, p=[0.48, 0.48, 0.04])  # mostly turning: long episodes
+        for name, venv in (("batched", batched), ("single", single)):
+            *_, infos = venv.step(actions)
+            reported[name] += [(i, info["episode"]["r"], info["episode"]["l"])
+                               for i, info in enumerate(infos) if "episode" in info]  # fmt: skip
+    assert reported["batched"] == reported["single"]
+    assert max(length for *_, length in reported["single"]) > 64
+
+    frozen = make_task_vec_env(GRID, contexts, seed=4, env_kwargs=kwargs, auto_reset=False)
+    frozen.reset()
+    episodes = []
+    for _ in range(600):  # every episode ends within 150 steps, then the sub-env is frozen
+        *_, infos = frozen.step(np.full(3, 2))
+        episodes += [info["episode"]["l"] for info in infos if "episode" in info]
+    assert len(episodes) == 3 and all(1 <= length <= 150 for length in episodes)
+    assert frozen._rewards.shape[1] <= 256  # frozen steps do not grow the reward rows
+
+
 def test_batched_env_table_and_factory():
     assert batched_env("ReefGrid-Fixed-v0", ContextObservation, {}).exact
     assert not batched_env("ReefAUV-v0", None, {}).exact
