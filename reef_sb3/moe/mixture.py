@@ -462,19 +462,22 @@ class MixtureOfExperts:
         return nets
 
     @staticmethod
-    def _greedy_actions(obs: np.ndarray, indices: np.ndarray, nets: Sequence[MlpQ]) -> np.ndarray:
+    def _groups(indices: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """``(expert, rows)`` for each expert in ``indices`` (batch,), in expert order, its
+        rows ascending (as ``np.flatnonzero(indices == expert)``)."""
+        order = np.argsort(indices, kind="stable")
+        starts = np.flatnonzero(np.diff(indices[order], prepend=-1))
+        return [(int(indices[rows[0]]), rows) for rows in np.split(order, starts[1:])]
+
+    def _greedy_actions(
+        self, obs: np.ndarray, indices: np.ndarray, nets: Sequence[MlpQ]
+    ) -> np.ndarray:
         """(batch,) int64 greedy actions, each expert's network on its rows of ``obs`` (batch,
         d): the rows and kernels of the experts' own ``predict``, without its per-call work."""
-        order = np.argsort(indices, kind="stable")  # each expert's rows, ascending
-        ends = np.append(np.flatnonzero(np.diff(indices[order])) + 1, order.size)
         actions = np.empty(indices.shape[0], dtype=np.int64)
-        start = 0
         with th._C._InferenceMode(True):  # th.inference_mode() without its context manager
-            for end in ends.tolist():
-                rows = order[start:end]
-                net = nets[int(indices[rows[0]])]
-                actions[rows] = net.greedy(th.as_tensor(obs[rows])).numpy()
-                start = end
+            for expert_index, rows in self._groups(indices):
+                actions[rows] = nets[expert_index].greedy(th.as_tensor(obs[rows])).numpy()
         return actions
 
     def _expert_actions(
@@ -487,13 +490,12 @@ class MixtureOfExperts:
         """(batch, *action_shape) actions from each expert's ``predict`` on its rows."""
         starts = None if episode_start is None else np.asarray(episode_start).reshape(-1)
         actions: np.ndarray | None = None
-        for expert_index in np.unique(indices):
-            rows = np.flatnonzero(indices == expert_index)
+        for expert_index, rows in self._groups(indices):
             if isinstance(obs, dict):
                 rows_obs: Any = {k: v[rows] for k, v in obs.items()}
             else:
                 rows_obs = obs[rows]
-            rows_actions, _ = self.experts[int(expert_index)].predict(
+            rows_actions, _ = self.experts[expert_index].predict(
                 rows_obs,
                 state=None,
                 episode_start=None if starts is None else starts[rows],
