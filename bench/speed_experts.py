@@ -54,6 +54,8 @@ ENVS: tuple[tuple[str, str, list[int]], ...] = (
     ("ReefAUV-v0", "reef_auv/train", [128, 128]),
     ("ReefGrid-Fixed-v0", "reef_grid/train", [32, 32]),
 )
+GRID_SHAPE = (353, [32, 32], 3)
+"""The fixed grid's expert networks: observation size, hidden layers, actions."""
 STEPS_GOAL = 4.0
 """Aggregate env steps/s of the batched AUV experts over today's sequential SB3 learners."""
 
@@ -121,9 +123,16 @@ def batched_steps_per_second(
 
 
 # -- one gradient step of 20 experts ---------------------------------------------------------
-def _gradient_step_seconds(n: int = 20, batch: int = 64, repeats: int = 200) -> dict[str, float]:
-    """Seconds per update of ``n`` experts (50 → 128 → 128 → 5), four ways."""
-    obs_dim, n_actions = 50, 5
+def _gradient_step_seconds(
+    n: int = 20,
+    batch: int = 64,
+    repeats: int = 200,
+    shape: tuple[int, list[int], int] = (50, [128, 128], 5),
+    ways_wanted: tuple[str, ...] | None = None,
+) -> dict[str, float]:
+    """Seconds per update of ``n`` experts of ``shape`` (observation size, hidden layers,
+    actions; the AUV's 50 → 128 → 128 → 5 by default), five ways (or ``ways_wanted``)."""
+    obs_dim, net_arch, n_actions = shape
     rng = np.random.default_rng(0)
     samples = {
         "obs": th.as_tensor(rng.normal(size=(n, batch, obs_dim)), dtype=th.float32),
@@ -135,7 +144,7 @@ def _gradient_step_seconds(n: int = 20, batch: int = 64, repeats: int = 200) -> 
     tasks = [[float(i == k) for k in range(n)] for i in range(n)]
     space_env = _BoxEnv(obs_dim, n_actions)
     experts = [
-        DDQN("MlpPolicy", space_env, seed=i, buffer_size=1, policy_kwargs={"net_arch": [128, 128]})
+        DDQN("MlpPolicy", space_env, seed=i, buffer_size=1, policy_kwargs={"net_arch": net_arch})
         for i in range(n)
     ]
 
@@ -153,7 +162,7 @@ def _gradient_step_seconds(n: int = 20, batch: int = 64, repeats: int = 200) -> 
             th.nn.utils.clip_grad_norm_(model.policy.parameters(), 10)
             model.policy.optimizer.step()
 
-    trainer = _trainer_for(n, obs_dim, n_actions, tasks)
+    trainer = _trainer_for(n, obs_dim, n_actions, tasks, net_arch)
     from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
     data = ReplayBufferSamples(
@@ -176,6 +185,12 @@ def _gradient_step_seconds(n: int = 20, batch: int = 64, repeats: int = 200) -> 
 
     def stacked_foreach() -> None:
         foreach.gradient_step(data)
+
+    own_step = copy.deepcopy(trainer)
+    own_step.policy.optimizer_step = own_step.policy.optimizer.step  # Optimizer.step itself
+
+    def stacked_optimizer_step() -> None:
+        own_step.gradient_step(data)
 
     params, buffers = stack_module_state([e.q_net.q_net for e in experts])
     target_params = {k: v.detach().clone() for k, v in params.items()}
@@ -201,8 +216,11 @@ def _gradient_step_seconds(n: int = 20, batch: int = 64, repeats: int = 200) -> 
         "separate": separate,
         "stacked": stacked,
         "stacked_foreach": stacked_foreach,
+        "stacked_optimizer_step": stacked_optimizer_step,
         "functional": functional,
     }
+    if ways_wanted is not None:
+        ways = {name: ways[name] for name in ways_wanted}
     best = {name: float("inf") for name in ways}
     for _ in range(3):  # interleaved, best of three: load from other processes hurts all alike
         for name, step in ways.items():
@@ -223,13 +241,15 @@ class _BoxEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(n_actions)
 
 
-def _trainer_for(n: int, obs_dim: int, n_actions: int, contexts: list[list[float]]) -> Any:
-    """A :class:`BatchedExperts` of ``n`` experts (2 × 128) with no env, for its update."""
+def _trainer_for(
+    n: int, obs_dim: int, n_actions: int, contexts: list[list[float]], net_arch: list[int]
+) -> Any:
+    """A :class:`BatchedExperts` of ``n`` experts (``net_arch``) with no env, for its update."""
     from reef_sb3.tasks import Task, TaskSet
 
     tasks = TaskSet("bench", [Task(f"t{i}", c) for i, c in enumerate(contexts)])
     trainer = BatchedExperts(
-        "MlpPolicy", None, tasks, seed=0, buffer_size=1, policy_kwargs={"net_arch": [128, 128]},
+        "MlpPolicy", None, tasks, seed=0, buffer_size=1, policy_kwargs={"net_arch": net_arch},
         _init_setup_model=False,
     )  # fmt: skip
     env = _BoxEnv(obs_dim, n_actions)
@@ -237,6 +257,18 @@ def _trainer_for(n: int, obs_dim: int, n_actions: int, contexts: list[list[float
     trainer._setup_model()
     trainer.set_logger(configure(None, []))
     return trainer
+
+
+def _update_row(name: str, seconds: float, reference: float) -> dict[str, Any]:
+    """A row of update times [ms] (ratio: the reference's time over the trainer's)."""
+    return {
+        "name": name,
+        "value": seconds * 1e3,
+        "unit": "ms",
+        "reference": reference * 1e3,
+        "ratio": reference / seconds,
+        "goal": None,
+    }
 
 
 def measure(quick: bool = False) -> list[dict[str, Any]]:
@@ -287,17 +319,22 @@ def measure(quick: bool = False) -> list[dict[str, Any]]:
             ("20 updates: stacked baddbmm vs 20 separate SB3-style", "separate"),
             ("20 updates: stacked baddbmm vs torch.func vmap", "functional"),
             ("20 updates: stacked, fused Adam vs foreach Adam", "stacked_foreach"),
+            ("20 updates: direct fused Adam step vs optimizer.step()", "stacked_optimizer_step"),
         ):
-            rows.append(
-                {
-                    "name": name,
-                    "value": step["stacked"] * 1e3,
-                    "unit": "ms",
-                    "reference": step[other] * 1e3,
-                    "ratio": step[other] / step["stacked"],
-                    "goal": None,
-                }
+            rows.append(_update_row(name, step["stacked"], step[other]))
+        grid = _gradient_step_seconds(
+            n=4,
+            repeats=200 if quick else 1000,
+            shape=GRID_SHAPE,
+            ways_wanted=("stacked", "stacked_optimizer_step"),
+        )
+        rows.append(
+            _update_row(
+                "4 grid updates (353-32-32-3): direct fused Adam vs optimizer.step()",
+                grid["stacked"],
+                grid["stacked_optimizer_step"],
             )
+        )
         return rows
     finally:
         th.set_num_threads(threads)

@@ -221,6 +221,16 @@ def test_lean_paths_are_taken_where_they_apply():
     assert FusedAdam.of(sgd.policy.optimizer) is None
 
 
+def test_the_fused_step_is_not_current_once_a_parameters_state_is_replaced():
+    model = make()
+    optimizer = model.policy.optimizer
+    fused = FusedAdam(optimizer)
+    assert fused.is_current(optimizer)
+    first = fused.params[0]
+    optimizer.state[first] = dict(optimizer.state[first])  # a new state object, same values
+    assert not fused.is_current(optimizer)
+
+
 def test_overridden_target_and_sgd_use_the_plain_path():
     class Vanilla(DDQN):  # SB3's DQN target: max_a Q_target(s', a)
         def compute_target(self, replay_data):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import io
 import zipfile
 from typing import Any
@@ -96,6 +97,65 @@ def test_written_out_backward_is_bitwise_autograds(algo, n_steps):
     targets = lean.q_net_target.stacked_parameters(), ref.q_net_target.stacked_parameters()
     for p, q in zip(*targets, strict=True):
         assert th.equal(p, q)
+
+
+def test_the_direct_fused_adam_step_is_bitwise_optimizer_step_and_follows_its_state():
+    """``StackedQPolicy.optimizer_step`` calls Adam's fused kernel itself: bitwise the same
+    parameters and moments as ``optimizer.step()`` over 30 steps; a step hook is honoured (the
+    optimizer's own step is taken, the hook runs), after ``load_state_dict`` the step
+    continues from the loaded state, not the one it was built on, and another optimizer takes
+    its own step."""
+    hyper = {"learning_rate": 3e-3, "seed": 5, "policy_kwargs": {"net_arch": [8, 8]}}
+    direct, plain = (silent(BatchedExperts("MlpPolicy", grid_env(), TASKS, **hyper)) for _ in "ab")
+    rng = th.Generator().manual_seed(0)
+
+    def step(model: BatchedExperts, grads: list[th.Tensor], own: bool) -> None:
+        for p, g in zip(model.q_net.stacked_parameters(), grads, strict=True):
+            p.grad = g.clone()
+        model.policy.optimizer.step() if own else model.policy.optimizer_step()
+
+    def same(a: BatchedExperts, b: BatchedExperts) -> bool:
+        pairs = zip(a.q_net.stacked_parameters(), b.q_net.stacked_parameters(), strict=True)
+        sa, sb = a.policy.optimizer.state, b.policy.optimizer.state
+        return all(
+            th.equal(p, q) and all(th.equal(sa[p][k], sb[q][k]) for k in sb[q]) for p, q in pairs
+        )
+
+    def grads() -> list[th.Tensor]:
+        return [th.randn(p.shape, generator=rng) for p in direct.q_net.stacked_parameters()]
+
+    for _ in range(30):
+        g = grads()
+        step(direct, g, own=False)
+        step(plain, g, own=True)
+    assert same(direct, plain) and direct.policy._fused is not None
+
+    calls = []
+    handle = direct.policy.optimizer.register_step_post_hook(lambda *_: calls.append(1))
+    g = grads()
+    step(direct, g, own=False)
+    step(plain, g, own=True)
+    assert calls == [1] and same(direct, plain)
+    handle.remove()
+
+    # Load the plain trainer's state into the direct one's optimizer: new state objects.
+    pairs = zip(direct.q_net.stacked_parameters(), plain.q_net.stacked_parameters(), strict=True)
+    with th.no_grad():
+        for p, q in pairs:
+            p.copy_(q)
+    saved = copy.deepcopy(plain.policy.optimizer.state_dict())  # tensors of its own
+    direct.policy.optimizer.load_state_dict(saved)
+    for _ in range(3):
+        g = grads()
+        step(direct, g, own=False)
+        step(plain, g, own=True)
+    assert same(direct, plain)
+
+    # An optimizer that is not a fused Adam takes its own step (its kernels round otherwise).
+    params = direct.q_net.stacked_parameters()
+    direct.policy.optimizer = th.optim.Adam(params, lr=3e-3, foreach=True)
+    step(direct, grads(), own=False)
+    assert direct.policy._fused is None and len(direct.policy.optimizer.state) == len(params)
 
 
 @pytest.mark.parametrize(("algo", "n_steps"), [(DDQN, 3), (DQN, 1)])

@@ -209,6 +209,7 @@ class FusedAdam:
         self.params: list[th.Tensor] = list(group["params"])
         self.group = group
         states = [optimizer.state[p] for p in self.params]
+        self._states = states
         for p, state in zip(self.params, states, strict=True):
             if len(state) == 0:  # Adam's lazy initialisation (non-fused, non-capturable)
                 state["step"] = th.tensor(0.0, dtype=th.get_default_dtype())
@@ -266,6 +267,7 @@ class FusedAdam:
             optimizer is self.optimizer
             and optimizer.param_groups is self._param_groups
             and optimizer.state is self._state
+            and all(self._state.get(p) is s for p, s in zip(self.params, self._states, strict=True))
             and not (optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks)
             and not (
                 optim_module._global_optimizer_pre_hooks

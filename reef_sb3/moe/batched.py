@@ -632,7 +632,7 @@ class BatchedExperts(OffPolicyAlgorithm):
             losses.sum().backward()  # the experts share no parameters: each its own gradient
             losses = losses.detach()
         clip_grad_norm_per_expert(params, self.max_grad_norm)
-        self.policy.optimizer.step()
+        self.policy.optimizer_step()
         return losses
 
     @th.no_grad()

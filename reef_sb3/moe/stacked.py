@@ -13,6 +13,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
 
 from reef_sb3.ddqn import DDQN
+from reef_sb3.ddqn.lean import FusedAdam
 
 __all__ = ["StackedQNetwork", "StackedQPolicy", "batched_target", "clip_grad_norm_per_expert"]
 
@@ -190,6 +191,24 @@ class StackedQPolicy(nn.Module):
             self.optimizer = th.optim.Adam(params, fused=True, **optimizer_kwargs)
         except RuntimeError:  # a device without fused Adam
             self.optimizer = th.optim.Adam(params, **optimizer_kwargs)
+        self._fused: FusedAdam | None = None
+
+    def optimizer_step(self) -> None:
+        """``self.optimizer.step()`` with the parameters' ``.grad``: while the optimizer is a
+        fused ``Adam`` (as built here) that :class:`reef_sb3.ddqn.lean.FusedAdam` applies to
+        (CPU, no step hooks, the same state), its fused kernel called directly -- the kernel
+        ``Adam(fused=True).step()`` calls, on the same tensors, so bitwise the same step,
+        without ``Optimizer.step``'s per-call work (about 50 us, a tenth of a grid MoE update).
+        Any other optimizer (also one assigned to ``self.optimizer``) takes its own ``step``."""
+        fused = self._fused
+        if fused is None or not fused.is_current(self.optimizer):
+            fused_adam = self.optimizer.param_groups[0].get("fused") is True
+            fused = self._fused = FusedAdam.of(self.optimizer) if fused_adam else None
+        grads = None if fused is None else [p.grad for p in fused.params]
+        if fused is None or any(g is None for g in grads):  # type: ignore[union-attr]
+            self.optimizer.step()
+        else:
+            fused.step(grads)  # type: ignore[arg-type]
 
     def set_training_mode(self, mode: bool) -> None:
         """Train (True) or eval (False) mode, as SB3's ``BasePolicy.set_training_mode``
