@@ -210,8 +210,9 @@ def main() -> None:
     parser.add_argument("--keep", help="keep the experiment folder here (default: a temporary one)")
     parser.add_argument(
         "--from", dest="source", metavar="DIR",
-        help="report the split of an earlier run kept with --keep DIR (its split_*.json) and "
-        "measure only the machine factors",
+        help="report the split of an earlier run kept with --keep DIR (its split_*.json and "
+        "experiment) and measure only the machine factors, now (under today's load, not the "
+        "run's)",
     )  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -220,6 +221,7 @@ def main() -> None:
             if not found:
                 parser.error(f"{args.source} holds no split_*.json (run with --keep first)")
             parts = {f.stem[len("split_") :]: json.loads(f.read_text())["seconds"] for f in found}
+            args.experiment = json.loads(Path(args.source, "experiment.json").read_text())["name"]
         else:
             parts = run_seed(args.experiment, args.seed, args.steps, Path(args.keep or tmp))
         factors = machine_factors(REFERENCE_ENV[args.experiment], args.quick)
