@@ -262,7 +262,8 @@ class FusedAdam:
 
     def is_current(self, optimizer: th.optim.Optimizer) -> bool:
         """Whether this still steps ``optimizer`` as built (``load_state_dict`` replaces the
-        optimizer's state and groups, and step hooks may have been added since)."""
+        optimizer's state and groups, a parameter's state may have been replaced, and step
+        hooks may have been added since)."""
         return (
             optimizer is self.optimizer
             and optimizer.param_groups is self._param_groups
