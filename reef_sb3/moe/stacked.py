@@ -204,11 +204,10 @@ class StackedQPolicy(nn.Module):
         if fused is None or not fused.is_current(self.optimizer):
             fused_adam = self.optimizer.param_groups[0].get("fused") is True
             fused = self._fused = FusedAdam.of(self.optimizer) if fused_adam else None
-        grads = None if fused is None else [p.grad for p in fused.params]
-        if fused is None or any(g is None for g in grads):  # type: ignore[union-attr]
+        if fused is None or any(p.grad is None for p in fused.params):
             self.optimizer.step()
         else:
-            fused.step(grads)  # type: ignore[arg-type]
+            fused.step([p.grad for p in fused.params])  # type: ignore[arg-type]
 
     def set_training_mode(self, mode: bool) -> None:
         """Train (True) or eval (False) mode, as SB3's ``BasePolicy.set_training_mode``
