@@ -28,6 +28,9 @@ the issue's machine follow:
 
 Usage: ``python bench/seed_split.py [--experiment auv] [--seed 7] [--steps N]`` (``--steps``:
 a shorter budget, the same number of evaluation points; the split is then of that run).
+``--keep DIR`` keeps the run and the machine factors measured right after it
+(``factors.json``); ``--from DIR`` reports such a run again with its own factors, or with
+factors measured now (``--remeasure``; under the load of now, not the run's).
 """
 
 from __future__ import annotations
@@ -58,6 +61,8 @@ ISSUE_GRADIENT_STEP_S = 1.1e-3
 """The issue's one gradient step of a 2 × 128 MLP, batch 64, Adam, gradient clipping [s]."""
 GOAL_HOURS = {"auv": 4.0, "minigrid-fixed": 1.0, "minigrid-random": 6.0}
 """The issue's wall-time goals for all seeds on 2 cores [h]."""
+FACTORS_FILE = "factors.json"
+"""The machine factors measured right after a kept run (``--keep``), for ``--from``."""
 
 TIMED: tuple[tuple[str, str, str, str], ...] = (
     ("learn", "stable_baselines3.common.off_policy_algorithm", "OffPolicyAlgorithm", "learn"),
@@ -211,20 +216,33 @@ def main() -> None:
     parser.add_argument(
         "--from", dest="source", metavar="DIR",
         help="report the split of an earlier run kept with --keep DIR (its split_*.json and "
-        "experiment) and measure only the machine factors, now (under today's load, not the "
-        "run's)",
+        "experiment) with the machine factors measured right after it (its factors.json)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--remeasure", action="store_true",
+        help="with --from: measure the machine factors now (under today's load, not the run's)",
     )  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        factors = None
         if args.source:
-            found = sorted(Path(args.source).glob("split_*.json"))
+            source = Path(args.source)
+            found = sorted(source.glob("split_*.json"))
             if not found:
                 parser.error(f"{args.source} holds no split_*.json (run with --keep first)")
             parts = {f.stem[len("split_") :]: json.loads(f.read_text())["seconds"] for f in found}
-            args.experiment = json.loads(Path(args.source, "experiment.json").read_text())["name"]
+            args.experiment = json.loads((source / "experiment.json").read_text())["name"]
+            if (source / FACTORS_FILE).exists() and not args.remeasure:
+                factors = json.loads((source / FACTORS_FILE).read_text())
+                print(f"machine factors of the run ({source / FACTORS_FILE}, "
+                      f"measured {factors.pop('measured')})")  # fmt: skip
         else:
             parts = run_seed(args.experiment, args.seed, args.steps, Path(args.keep or tmp))
-        factors = machine_factors(REFERENCE_ENV[args.experiment], args.quick)
+        if factors is None:
+            factors = machine_factors(REFERENCE_ENV[args.experiment], args.quick)
+            if args.keep and not args.source:
+                stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
+                Path(args.keep, FACTORS_FILE).write_text(json.dumps({**factors, "measured": stamp}))
         report(args.experiment, parts, factors)
 
 
