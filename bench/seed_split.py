@@ -223,6 +223,8 @@ def main() -> None:
         help="with --from: measure the machine factors now (under today's load, not the run's)",
     )  # fmt: skip
     args = parser.parse_args()
+    if args.remeasure and not args.source:
+        parser.error("--remeasure goes with --from DIR (a fresh run measures its factors anyway)")
     with tempfile.TemporaryDirectory() as tmp:
         factors = None
         if args.source:
